@@ -23,6 +23,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 
 from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
+from sb3_pointcloud.common.point_decoding import numba_available
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
 
@@ -107,6 +108,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="device of the sampled tensors (e.g. cuda)")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
+    decoder = "numba" if numba_available() and args.device == "cpu" else f"torch on {args.device}"
 
     action_space = spaces.Box(-1, 1, (6,), np.float32)
     rows = []
@@ -125,7 +127,6 @@ def main() -> None:
             buffers = [
                 ref_cls(args.size, space, action_space, args.device),  # type: ignore[arg-type]
                 PointCloudReplayBuffer(args.size, space, action_space, args.device),
-                PointCloudReplayBuffer(args.size, space, action_space, args.device, colour_dtype="float16"),
             ]
             _fill(buffers, layout, args.size, state_dim, args.episode)
             kind = f"Dict(state {state_dim})" if state_dim else "Box"
@@ -139,18 +140,15 @@ def main() -> None:
         f"\n{args.size} transitions, {args.points} points/frame (xyz+rgb), batch {args.batch}, device "
         f"{args.device}, median of {args.repeats} samples, {th.get_num_threads()} torch thread(s), "
         f"episodes of {args.episode} steps. SB3: ReplayBuffer (Box) / DictReplayBuffer (Dict); "
-        "ours: PointCloudReplayBuffer with uint8 colours (default) / float16 colours"
+        f"ours: PointCloudReplayBuffer ({decoder})"
     )
-    header = f"{'config':<26} {'SB3 B/tr':>9} {'ours B/tr':>17} {'f16-rgb B/tr':>17} "
-    header += f"{'SB3 ms':>7} {'ours ms':>15} {'f16-rgb ms':>15}"
+    header = f"{'config':<26} {'SB3 B/tr':>9} {'ours B/tr':>17} {'SB3 ms':>7} {'ours ms':>15}"
     print(header)
     print("-" * len(header))
-    for name, (ref_b, our_b, f16_b), (ref_t, our_t, f16_t) in rows:
+    for name, (ref_b, our_b), (ref_t, our_t) in rows:
         print(
             f"{name:<26} {ref_b:>9.0f} {our_b:>8.0f} ({our_b / ref_b:>5.1%}) "
-            f"{f16_b:>8.0f} ({f16_b / ref_b:>5.1%}) "
-            f"{ref_t * 1e3:>7.2f} {our_t * 1e3:>7.2f} ({ref_t / our_t:>4.2f}x) "
-            f"{f16_t * 1e3:>7.2f} ({ref_t / f16_t:>4.2f}x)"
+            f"{ref_t * 1e3:>7.2f} {our_t * 1e3:>7.2f} ({ref_t / our_t:>4.2f}x)"
         )
 
 

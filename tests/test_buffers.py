@@ -21,7 +21,7 @@ from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
 CHANNELS = ("x", "y", "z", "r", "g", "b")
-XYZ_RTOL = 2.0**-11  # float16 round-to-nearest
+XYZ_FRAME_RTOL = 1.0 / 65534 + 2.0**-23  # int16 codes of a per-frame scale max|xyz| / 32767
 RGB_ATOL = 1.0 / 510 + 1e-6
 
 
@@ -119,9 +119,13 @@ def assert_points_close(
 ) -> None:
     ours_np, ref_np = ours.cpu().numpy(), ref.cpu().numpy()
     assert ours_np.shape == ref_np.shape and ours.dtype == ref.dtype == th.float32
-    np.testing.assert_allclose(
-        ours_np[..., :3], ref_np[..., :3], rtol=XYZ_RTOL if not xyz_atol else 0, atol=xyz_atol or 1e-7
-    )
+    if not xyz_atol:  # the per-frame bound: max |xyz| of the frame / 65534
+        frames = ref_np[..., :3].reshape(len(ref_np), layout.frame_stack, -1)
+        bound = np.abs(frames).max(axis=2, keepdims=True) * XYZ_FRAME_RTOL
+        error = np.abs(ours_np[..., :3] - ref_np[..., :3]).reshape(frames.shape)
+        assert np.all(error <= bound), f"xyz error {error.max()} beyond the per-frame bound"
+    else:
+        np.testing.assert_allclose(ours_np[..., :3], ref_np[..., :3], rtol=0, atol=xyz_atol)
     rgb = layout.rgb_slice
     if rgb is not None:
         np.testing.assert_allclose(ours_np[..., rgb], ref_np[..., rgb], rtol=0, atol=RGB_ATOL)
@@ -177,16 +181,26 @@ def test_same_samples_as_sb3(frame_stack, n_envs, use_dict, n_steps):
     assert_same_samples(ours, ref, env.layout)
 
 
-@pytest.mark.parametrize("frame_stack", [1, 3])
-def test_float16_colours(frame_stack):
-    def env_fn():
-        return SyntheticPointCloudEnv(frame_stack, points_per_frame=8, use_dict=True)
-
-    env = env_fn()
-    ours, ref = make_pair(env, 40, 2, colour_dtype="float16")
-    assert ours.groups == {"f16": [0, 1, 2, 3, 4, 5]}
-    fill([ours, ref], [env_fn] * 2, 50)
-    assert_same_samples(ours, ref, env.layout)
+def test_xyz_per_frame_scale_and_bad_coordinates():
+    """xyz error stays within max |xyz| / 65534 of each frame, whatever the frame's scale; NaN/inf raise."""
+    layout = PointCloudLayout(CHANNELS, 64, 1)
+    space, action_space = PointCloudBox(layout), spaces.Box(-1, 1, (2,), np.float32)
+    ours = PointCloudReplayBuffer(10, space, action_space, "cpu")
+    ref = ReplayBuffer(10, space, action_space, "cpu")
+    rng = np.random.default_rng(0)
+    for scale in (1e-3, 1.0, 50.0, 0.0):
+        frame = rng.random((1, 64, 6), dtype=np.float32)
+        frame[..., :3] = rng.normal(0, scale, (1, 64, 3))
+        for buffer in (ours, ref):
+            buffer.add(frame, frame, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+    samples = ours._get_samples(np.arange(4))
+    assert_points_close(samples.observations, ref._get_samples(np.arange(4)).observations, layout)
+    assert ours.frames["xyz"].dtype == np.int16 and ours.frames["rgb"].dtype == np.uint8
+    for value in (np.nan, np.inf):
+        bad = frame.copy()
+        bad[0, 3, 1] = value
+        with pytest.raises(ValueError, match="finite"):
+            ours.add(bad, bad, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
 
 
 def test_segmentation_channels_and_int16_xyz():
@@ -197,8 +211,8 @@ def test_segmentation_channels_and_int16_xyz():
 
     env = env_fn()
     ours, ref = make_pair(env, 40, 1, xyz_bound=20.0)
-    assert ours.groups == {"f16": [7], "q16": [0, 1, 2], "rgb": [3, 4, 5], "int": [6]}
-    assert ours.frames["int"].dtype == ours.frames["q16"].dtype == np.int16
+    assert ours.groups == {"xyz": [0, 1, 2], "rgb": [3, 4, 5], "int": [6], "f16": [7]}
+    assert ours.frames["int"].dtype == ours.frames["xyz"].dtype == np.int16
     fill([ours, ref], [env_fn], 70)
     # f0 is float16-rounded: compare it with float16 rounding of the reference
     np.random.seed(3)
@@ -215,7 +229,7 @@ def test_segmentation_channels_and_int16_xyz():
 
 
 def test_constant_channels_and_device_decode():
-    """Channels fixed by the space are rebuilt, and the device (torch) decoder equals the CPU one."""
+    """Channels fixed by the space are rebuilt, and the device (torch) decoder equals the numba one."""
     layout = PointCloudLayout((*CHANNELS, "seg", "f0", "f1"), 8, 2)
     low = np.full(layout.shape, -np.inf, dtype=np.float32)
     high = np.full(layout.shape, np.inf, dtype=np.float32)
@@ -224,7 +238,7 @@ def test_constant_channels_and_device_decode():
     action_space = spaces.Box(-1, 1, (2,), np.float32)
     ours = PointCloudReplayBuffer(30, space, action_space, "cpu")
     ref = ReplayBuffer(30, space, action_space, "cpu")
-    assert ours.const_channels == [8, 9, 10] and ours.groups["f16"] == [0, 1, 2, 7]
+    assert ours.const_channels == [8, 9, 10] and ours.groups["f16"] == [7]
     rng = np.random.default_rng(0)
     frames = [rng.random((8, 9), dtype=np.float32) for _ in range(40)]
     for frame in frames:
@@ -240,9 +254,8 @@ def test_constant_channels_and_device_decode():
     assert_points_close(o.observations, r.observations, layout)
     assert_points_close(o.next_observations, r.next_observations, layout)
     cells = ours.frame_indices[:, 0].reshape(-1, 2, 2) % ours.num_frame_cells
-    ours._chunk_points = 40  # several chunks
     th.testing.assert_close(
-        ours._decode(cells, th.device("cpu")), ours._decode_on_device(cells, th.device("cpu")), rtol=0, atol=0
+        ours._decode_numba(cells), ours._decode_torch(cells, th.device("cpu")), rtol=0, atol=0
     )
 
 

@@ -21,6 +21,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_pointcloud.common.point_decoding import decode_runs, numba_available
 from sb3_pointcloud.pointcloud.layout import PointCloudLayout, default_layout
 
 try:
@@ -31,6 +32,7 @@ except ImportError:
 
 POINTS_KEY = "points"
 _INT16_MAX = 32767
+_UNIT_SCALE = np.ones(1, dtype=np.float32)
 
 
 def _available_memory() -> int | None:
@@ -57,13 +59,13 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     Storage, per frame (``N`` points); a sampled value differs from the added one by at most:
 
-    - ``x y z``: float16 by default, relative error <= 2**-11 (~4.9e-4: <= 4.9 mm at 10 m; ``|x| > 65504``
-      overflows); or, with ``xyz_bound=B``, int16 with the fixed scale ``B / 32767``, absolute error
-      <= ``B / 65534`` (values outside ``[-B, B]`` are clipped, with a warning).
-    - ``r g b`` (clipped to [0, 1]): uint8, absolute error <= 1/510 (+ float32 rounding); or, with
-      ``colour_dtype="float16"``, float16, absolute error <= 2**-12. uint8 is the compact choice (9 bytes
-      per xyz+rgb point); float16 puts all channels in one array, so that decoding on CPU is one
-      gather and one conversion (faster than SB3's float32 sampling) at 12 bytes per point.
+    - ``x y z``: int16 with one float32 scale per frame, ``s = max |xyz| / 32767`` over the frame's
+      points, absolute error <= ``s / 2 = max |xyz| / 65534`` (+ float32 rounding): 0.15 mm for a cloud
+      within 10 m; or, with ``xyz_bound=B``, the fixed scale ``B / 32767``, absolute error <= ``B / 65534``
+      (values outside ``[-B, B]`` are clipped, with a warning). Non-finite coordinates raise
+      ``ValueError``.
+    - ``r g b`` (clipped to [0, 1]): uint8, absolute error <= 1/510 (+ float32 rounding). With xyz, 9 bytes
+      per point instead of SB3's 2 x 24.
     - integer channels (``integer_channels``; by default those whose name starts with ``"seg"`` or that
       ``layout.extra["integer_channels"]`` lists): uint8 when the space bounds fit in [0, 255], else
       int16, exact; a non-integer or out-of-range value raises ``ValueError``.
@@ -84,8 +86,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     Sampling draws the same ``np.random.randint`` indices as SB3's buffers and returns the same
     ``ReplayBufferSamples`` / ``DictReplayBufferSamples``. Only the sampled frames are gathered
-    (compact) and decoded: on the buffer's device when it is not the CPU (compact data travels), in
-    cache-sized chunks on CPU.
+    (compact) and decoded: with torch on the buffer's device when it is not the CPU (compact data
+    travels), with compiled numba loops on CPU (:mod:`sb3_pointcloud.common.point_decoding`; torch when
+    numba is missing). Both decoders give bit-identical samples.
 
     ``optimize_memory_usage`` is accepted for signature compatibility and ignored: frames are never
     duplicated anyway, and timeouts are always supported.
@@ -101,10 +104,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
     :param handle_timeout_termination: Handle timeout termination (due to timelimit)
         separately and treat the task as infinite horizon task.
         https://github.com/DLR-RM/stable-baselines3/issues/284
-    :param xyz_bound: ``None`` for float16 coordinates, else the bound ``B`` of int16 coordinates
+    :param xyz_bound: ``None`` for a per-frame int16 scale, else the fixed bound ``B`` of the coordinates
     :param integer_channels: names of integer-valued channels (``None``: automatic, see above)
     :param frame_headroom: extra frames of the ring, as a fraction of its minimum size
-    :param colour_dtype: storage of the ``r g b`` channels, ``"uint8"`` or ``"float16"`` (see above)
     """
 
     observation_space: spaces.Box | spaces.Dict  # type: ignore[assignment]
@@ -121,7 +123,6 @@ class PointCloudReplayBuffer(ReplayBuffer):
         xyz_bound: float | None = None,
         integer_channels: Sequence[str] | None = None,
         frame_headroom: float = 0.02,
-        colour_dtype: str = "uint8",
     ):
         # BaseBuffer only: ReplayBuffer.__init__ would allocate full float32 observation arrays
         super(ReplayBuffer, self).__init__(
@@ -151,13 +152,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
         if xyz_bound is not None and xyz_bound <= 0:
             raise ValueError(f"xyz_bound must be positive, got {xyz_bound}")
         self.xyz_bound = xyz_bound
-        self.xyz_scale = None if xyz_bound is None else float(xyz_bound) / _INT16_MAX
         self.frame_headroom = frame_headroom
-        if colour_dtype not in ("uint8", "float16"):
-            raise ValueError(f"colour_dtype must be 'uint8' or 'float16', got {colour_dtype!r}")
-        self.colour_dtype = colour_dtype
         self._setup_channels(points_space, integer_channels)
-        self._chunk_points = 1 << 15  # points decoded at once on CPU
 
         # Per-transition data, as in SB3
         self.actions = np.zeros(
@@ -210,23 +206,22 @@ class PointCloudReplayBuffer(ReplayBuffer):
         int_channels = [c for c in others if names[c] in integer_channels]
         fits_uint8 = bool(np.all(low[..., int_channels] >= 0) and np.all(high[..., int_channels] <= 255))
 
-        # Stored groups: channel indices (increasing) and storage dtype. float16 channels share one
-        # array, so that the common xyz (+ float16 rgb) layout decodes with one contiguous conversion.
-        f16 = [c for c in others if c not in int_channels]
-        f16 += rgb_channels if self.colour_dtype == "float16" else []
-        f16 += [0, 1, 2] if self.xyz_scale is None else []
+        # Stored groups: channel indices (increasing), storage dtype and decoding scale (xyz: per frame)
         self.groups: dict[str, list[int]] = {
-            "f16": sorted(f16),
-            "q16": [0, 1, 2] if self.xyz_scale is not None else [],
-            "rgb": rgb_channels if self.colour_dtype == "uint8" else [],
+            "xyz": [0, 1, 2],
+            "rgb": rgb_channels,
             "int": int_channels,
+            "f16": [c for c in others if c not in int_channels],
         }
         self.groups = {name: channels for name, channels in self.groups.items() if channels}
         self.group_dtypes: dict[str, np.dtype] = {
-            "f16": np.dtype(np.float16),
-            "q16": np.dtype(np.int16),
+            "xyz": np.dtype(np.int16),
             "rgb": np.dtype(np.uint8),
             "int": np.dtype(np.uint8 if fits_uint8 else np.int16),
+            "f16": np.dtype(np.float16),
+        }
+        self.group_scales = {
+            name: np.array([1 / 255 if name == "rgb" else 1.0], dtype=np.float32) for name in self.groups
         }
         self.const_channels = sorted(rebuilt)
         # Values of the rebuilt channels per (frame position, point): one-hot ids and space constants
@@ -250,15 +245,6 @@ class PointCloudReplayBuffer(ReplayBuffer):
                 self._runs[-1] = (name, self._runs[-1][1], i + 1, self._runs[-1][3])
             else:
                 self._runs.append((name, i, i + 1, c))
-        # One record per point whose fields are the runs, to interleave them with wide copies on CPU
-        self._record_dtype = np.dtype(
-            {
-                "names": [f"run{j}" for j in range(len(self._runs))],
-                "formats": [f"V{4 * (stop - start)}" for _, start, stop, _ in self._runs],
-                "offsets": [4 * channel for *_, channel in self._runs],
-                "itemsize": 4 * layout.num_channels,
-            }
-        )
 
     def reset(self) -> None:
         """Reset the buffer (frames and transitions)."""
@@ -282,12 +268,14 @@ class PointCloudReplayBuffer(ReplayBuffer):
             name: np.zeros((num_frames, n, len(channels)), dtype=self.group_dtypes[name])
             for name, channels in self.groups.items()
         }
+        self.frame_scales = np.ones(num_frames, dtype=np.float32)  # xyz = int16 code * scale
 
     @property
     def nbytes(self) -> int:
         """Bytes of all storage arrays (frame ring at its current size included)."""
         arrays = [
             *self.frames.values(),
+            self.frame_scales,
             self.frame_indices,
             self.slot_min_counter,
             self.actions,
@@ -394,26 +382,20 @@ class PointCloudReplayBuffer(ReplayBuffer):
         needed = self.num_frames_written + num_new - min_live
         if needed <= self.num_frame_cells:
             return
-        old_frames, old_size = self.frames, self.num_frame_cells
+        old_frames, old_scales, old_size = self.frames, self.frame_scales, self.num_frame_cells
         self._allocate_frames(max(needed, int(np.ceil(old_size * 1.25))))
         live = np.arange(min_live, self.num_frames_written)
         for name, new in self.frames.items():
             new[live % self.num_frame_cells] = old_frames[name][live % old_size]
+        self.frame_scales[live % self.num_frame_cells] = old_scales[live % old_size]
 
     def _write_frames(self, frames: np.ndarray) -> None:
         """Encode ``(m, N, C_frame)`` float32 frames into the ring at the next ``m`` counters."""
-        encoded = {}
+        xyz_codes, scales = self._encode_xyz(frames[..., :3])
+        encoded = {"xyz": xyz_codes}
         for name, channels in self.groups.items():
             values = frames[..., channels]
-            if name == "q16":
-                assert self.xyz_bound is not None and self.xyz_scale is not None
-                if not self._clip_warned and np.any(np.abs(values) > self.xyz_bound):
-                    warnings.warn(
-                        f"Point coordinates beyond xyz_bound={self.xyz_bound} are clipped in the buffer"
-                    )
-                    self._clip_warned = True
-                values = np.clip(np.rint(values / self.xyz_scale), -_INT16_MAX, _INT16_MAX)
-            elif name == "rgb":
+            if name == "rgb":
                 values = np.rint(np.clip(values, 0.0, 1.0) * 255.0)
             elif name == "int":
                 info = np.iinfo(self.group_dtypes["int"])  # type: ignore[call-overload]
@@ -426,7 +408,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
                         f"{info.dtype} but got non-integer or out-of-range values (min {values.min()}, max "
                         f"{values.max()}); pass integer_channels=() to store them as float16"
                     )
-            encoded[name] = values
+            if name != "xyz":
+                encoded[name] = values
         # Validated: write
         cells = (
             np.arange(self.num_frames_written, self.num_frames_written + len(frames)) % self.num_frame_cells
@@ -434,6 +417,28 @@ class PointCloudReplayBuffer(ReplayBuffer):
         self.num_frames_written += len(frames)
         for name, values in encoded.items():
             self.frames[name][cells] = values
+        self.frame_scales[cells] = scales
+
+    def _encode_xyz(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """int16 codes ``(m, N, 3)`` and float32 scales ``(m,)`` of ``m`` frames' coordinates."""
+        if not np.all(np.isfinite(xyz)):
+            raise ValueError(
+                "Point coordinates must be finite to be stored in the replay buffer, got "
+                f"{np.count_nonzero(~np.isfinite(xyz))} NaN/inf values"
+            )
+        if self.xyz_bound is None:
+            max_abs = np.abs(xyz).max(axis=(1, 2)) if xyz.size else np.zeros(len(xyz))
+            scales = np.where(max_abs > 0, max_abs / _INT16_MAX, 1.0).astype(np.float32)
+        else:
+            if not self._clip_warned and np.any(np.abs(xyz) > self.xyz_bound):
+                warnings.warn(
+                    f"Point coordinates beyond xyz_bound={self.xyz_bound} are clipped in the buffer"
+                )
+                self._clip_warned = True
+            scales = np.full(len(xyz), self.xyz_bound / _INT16_MAX, dtype=np.float32)
+        # Round to the nearest code of the float32 scale used at decoding: |code * s - x| <= s / 2
+        codes = np.rint(xyz / scales.astype(np.float64)[:, None, None])
+        return np.clip(codes, -_INT16_MAX, _INT16_MAX), scales
 
     # ----------------------------------------------------------------------------------------------
     # Sampling
@@ -481,51 +486,43 @@ class PointCloudReplayBuffer(ReplayBuffer):
             return DictReplayBufferSamples(obs, actions, next_obs, dones, rewards)
         return ReplayBufferSamples(obs, actions, next_obs, dones, rewards)
 
-    def _decode_groups(self, cells: np.ndarray, device: th.device) -> dict[str, th.Tensor]:
-        """Gather the stored channel groups of frames ``cells`` (shape ``S``) as float32 ``(*S, N, _)``."""
-        groups = {
-            name: th.as_tensor(arr[cells], device=device).to(th.float32) for name, arr in self.frames.items()
-        }
-        if "q16" in groups:
-            groups["q16"].mul_(float(self.xyz_scale))  # type: ignore[arg-type]
-        if "rgb" in groups:
-            groups["rgb"].div_(255.0)
-        return groups
-
     def _decode(self, cells: np.ndarray, device: th.device) -> th.Tensor:
         """Gather and decode the frames of ``cells`` (shape ``(..., k)``) into float32 ``(..., k, N, C)``."""
-        if device.type != "cpu":
-            return self._decode_on_device(cells, device)
-        # On CPU, per-channel strided copies are slow: decode chunks of frames that stay in cache, and copy
-        # each run of channels as one opaque field of a point record
-        k, n, c = self.layout.frame_stack, self.layout.points_per_frame, self.layout.num_channels
-        if len(self._runs) == 1 and self._runs[0][0] != "const":
-            # One stored group holds every channel in order: a single contiguous conversion
-            return self._decode_groups(cells, device)[self._runs[0][0]]
+        if device.type == "cpu" and numba_available():
+            return self._decode_numba(cells)
+        return self._decode_torch(cells, device)
+
+    def _decode_numba(self, cells: np.ndarray) -> th.Tensor:
+        """CPU decoding: one compiled pass writes every output row, ``float32(code) * scale`` per channel."""
+        n, c = self.layout.points_per_frame, self.layout.num_channels
         flat_cells = cells.reshape(-1)
         out = np.empty((len(flat_cells), n, c), dtype=np.float32)
-        records = out.view(self._record_dtype)[..., 0]
-        chunk = min(len(flat_cells), k * max(1, self._chunk_points // (k * n)))
-        # Constant runs tiled over a chunk (chunks start at stack position 0: frame i is at position i % k)
-        tiled = {
-            j: np.ascontiguousarray(
-                np.broadcast_to(self.const_values[None, :, :, start:stop], (chunk // k, k, n, stop - start))
-            ).reshape(chunk, n, stop - start)
-            for j, (name, start, stop, _) in enumerate(self._runs)
-            if name == "const"
+        # Per group: stored frames, frame index of every output frame, scales. Constant channels are per
+        # stack position (frame i of the flat index is at position i % k); numba has no float16, so float16
+        # channels are converted by torch first.
+        everywhere = np.arange(len(flat_cells))
+        sources: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {
+            "const": (self.const_values, everywhere % self.layout.frame_stack, _UNIT_SCALE)
         }
-        for begin in range(0, len(flat_cells), chunk):
-            end = min(begin + chunk, len(flat_cells))
-            groups = self._decode_groups(flat_cells[begin:end], device)
-            chunk_records = records[begin:end]
-            for j, (name, start, stop, _) in enumerate(self._runs):
-                run = tiled[j][: end - begin] if name == "const" else groups[name].numpy()[..., start:stop]
-                chunk_records[f"run{j}"] = np.ascontiguousarray(run).view(f"V{4 * (stop - start)}")[..., 0]
+        for name, frames in self.frames.items():
+            if name == "f16":
+                converted = th.from_numpy(frames[flat_cells]).to(th.float32).numpy()
+                sources[name] = (converted, everywhere, _UNIT_SCALE)
+            else:
+                scales = self.frame_scales if name == "xyz" else self.group_scales[name]
+                sources[name] = (frames, flat_cells, scales)
+        runs = [(*sources[name], start, stop - start, channel) for name, start, stop, channel in self._runs]
+        decode_runs(out, runs)
         return th.from_numpy(out.reshape(*cells.shape, n, c))
 
-    def _decode_on_device(self, cells: np.ndarray, device: th.device) -> th.Tensor:
-        """Same as :meth:`_decode` with torch ops on ``device``: compact frames travel, then are decoded."""
-        groups = self._decode_groups(cells, device)
+    def _decode_torch(self, cells: np.ndarray, device: th.device) -> th.Tensor:
+        """Same values as :meth:`_decode_numba` with torch ops on ``device``: compact frames travel, then are
+        decoded there."""
+        groups = {}
+        for name, arr in self.frames.items():
+            scales = self.frame_scales[cells][..., None, None] if name == "xyz" else self.group_scales[name]
+            decoded = th.as_tensor(arr[cells], device=device).to(th.float32)
+            groups[name] = decoded.mul_(th.as_tensor(scales, device=device)) if name != "f16" else decoded
         groups["const"] = th.as_tensor(self.const_values, device=device)  # per stack position (k, N, _)
         n, c = self.layout.points_per_frame, self.layout.num_channels
         out = th.empty((*cells.shape, n, c), dtype=th.float32, device=device)
