@@ -198,6 +198,11 @@ DRQ_RGB = reacher3d_agent("DrQ RGB", "rgb", augment=True)
 SPARSECONV = dict(policy_kwargs=REACHER3D_SPARSECONV)
 SAC_SPARSECONV = reacher3d_agent("SAC SparseConv", "pointcloud", augment=False, overrides=SPARSECONV)
 DRQ_SPARSECONV = reacher3d_agent("DrQ SparseConv", "pointcloud", augment=True, overrides=SPARSECONV)
+#: The paper's further point augmentations on PointNet (Sec. 4.3, Fig. moreaugs): each one alone
+MORE_AUGMENTATION_AGENTS = [
+    reacher3d_agent(f"DrQ PointNet {name}", "pointcloud", augment=True, overrides={"augmentations": name})
+    for name in ("jitter", "color", "dropout")
+]
 
 
 # ----------------------------------------------------------------------------------------------- DMC
@@ -322,6 +327,15 @@ def _experiments() -> dict[str, ExperimentConfig]:
             name="augmentation",
             description="PointNet and SparseConvNet with / without 3D augmentation (Sec. 4.2, Fig. 6).",
             agents=[SAC_POINTNET, DRQ_POINTNET, SAC_SPARSECONV, DRQ_SPARSECONV],
+            timesteps=REACHER3D_TIMESTEPS,
+            extra=reference,
+            **reacher,  # type: ignore[arg-type]
+        ),
+        ExperimentConfig(
+            name="more-augmentations",
+            description="PointNet with random jitter, colour jitter or point dropout alone vs shift + rotation "
+            "and none (Sec. 4.3, Fig. moreaugs).",
+            agents=[SAC_POINTNET, DRQ_POINTNET, *MORE_AUGMENTATION_AGENTS],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,
             **reacher,  # type: ignore[arg-type]
