@@ -394,6 +394,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
         xyz_codes, scales = self._encode_xyz(frames[..., :3])
         encoded = {"xyz": xyz_codes}
         for name, channels in self.groups.items():
+            if name == "xyz":
+                continue
             values = frames[..., channels]
             if name == "rgb":
                 values = np.rint(np.clip(values, 0.0, 1.0) * 255.0)
@@ -408,8 +410,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
                         f"{info.dtype} but got non-integer or out-of-range values (min {values.min()}, max "
                         f"{values.max()}); pass integer_channels=() to store them as float16"
                     )
-            if name != "xyz":
-                encoded[name] = values
+            encoded[name] = values
         # Validated: write
         cells = (
             np.arange(self.num_frames_written, self.num_frames_written + len(frames)) % self.num_frame_cells
