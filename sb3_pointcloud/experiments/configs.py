@@ -198,6 +198,10 @@ DRQ_RGB = reacher3d_agent("DrQ RGB", "rgb", augment=True)
 SPARSECONV = dict(policy_kwargs=REACHER3D_SPARSECONV)
 SAC_SPARSECONV = reacher3d_agent("SAC SparseConv", "pointcloud", augment=False, overrides=SPARSECONV)
 DRQ_SPARSECONV = reacher3d_agent("DrQ SparseConv", "pointcloud", augment=True, overrides=SPARSECONV)
+#: Shifts of the robustness analyses: [Δ, Δ, Δ] m for clouds, Δ pixels for images
+ROBUSTNESS_SHIFTS: dict[str, Any] = dict(
+    point_shifts=[0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 4.0], pixel_shifts=[0, 1, 2, 4, 8], n_observations=256
+)
 #: The paper's further point augmentations on PointNet (Sec. 4.3, Fig. moreaugs): each one alone
 MORE_AUGMENTATION_AGENTS = [
     reacher3d_agent(f"DrQ PointNet {name}", "pointcloud", augment=True, overrides={"augmentations": name})
@@ -314,13 +318,18 @@ def _experiments() -> dict[str, ExperimentConfig]:
             description="|ΔQ/Q| under input shifts (Sec. 4.2, Fig. deltaQ): SAC PointNet, SparseConv, CNN.",
             agents=[SAC_POINTNET, SAC_SPARSECONV, SAC_RGBD],
             timesteps=REACHER3D_TIMESTEPS,
-            seeds=1,
             kind="robustness",
-            extra=dict(
-                point_shifts=[0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 4.0],
-                pixel_shifts=[0, 1, 2, 4, 8],
-                n_observations=256,
-            ),
+            extra=ROBUSTNESS_SHIFTS,
+            **reacher,  # type: ignore[arg-type]
+        ),
+        ExperimentConfig(
+            name="robustness-drq",
+            description="|ΔQ/Q| under input shifts of the DrQ-trained critics (SAC SparseConv barely learns "
+            "Reacher3D in the CPU budget): DrQ PointNet, SparseConv, CNN.",
+            agents=[DRQ_POINTNET, DRQ_SPARSECONV, DRQ_RGBD],
+            timesteps=REACHER3D_TIMESTEPS,
+            kind="robustness",
+            extra=ROBUSTNESS_SHIFTS,
             **reacher,  # type: ignore[arg-type]
         ),
         ExperimentConfig(
@@ -333,8 +342,8 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ),
         ExperimentConfig(
             name="more-augmentations",
-            description="PointNet with random jitter, colour jitter or point dropout alone vs shift + rotation "
-            "and none (Sec. 4.3, Fig. moreaugs).",
+            description="PointNet with random jitter, colour jitter or point dropout alone vs shift + "
+            "rotation and none (Sec. 4.3, Fig. moreaugs).",
             agents=[SAC_POINTNET, DRQ_POINTNET, *MORE_AUGMENTATION_AGENTS],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,
