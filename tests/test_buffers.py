@@ -259,6 +259,19 @@ def test_constant_channels_and_device_decode():
     )
 
 
+def test_torch_decoder_without_numba(monkeypatch):
+    """Without numba the CPU samples come from the torch decoder, still equal to SB3's within the bounds."""
+    monkeypatch.setattr(buffers_module, "numba_available", lambda: False)
+
+    def env_fn():
+        return SyntheticPointCloudEnv(3, points_per_frame=8, use_dict=True)
+
+    env = env_fn()
+    ours, ref = make_pair(env, 40, 2)
+    fill([ours, ref], [env_fn] * 2, 30)
+    assert_same_samples(ours, ref, env.layout)
+
+
 def test_ring_grows_for_unshared_frames():
     """Stacks with no frame-stacking structure (random clouds) are stored frame by frame, the ring grows."""
     layout = PointCloudLayout(CHANNELS, 8, 3)
