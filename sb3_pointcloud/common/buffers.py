@@ -220,8 +220,11 @@ class PointCloudReplayBuffer(ReplayBuffer):
             "int": np.dtype(np.uint8 if fits_uint8 else np.int16),
             "f16": np.dtype(np.float16),
         }
+        # Decoded value = float32(stored) * scale; xyz has one scale per frame (`frame_scales`)
         self.group_scales = {
-            name: np.array([1 / 255 if name == "rgb" else 1.0], dtype=np.float32) for name in self.groups
+            name: np.array([1 / 255 if name == "rgb" else 1.0], dtype=np.float32)
+            for name in self.groups
+            if name != "xyz"
         }
         self.const_channels = sorted(rebuilt)
         # Values of the rebuilt channels per (frame position, point): one-hot ids and space constants
@@ -523,7 +526,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         for name, arr in self.frames.items():
             scales = self.frame_scales[cells][..., None, None] if name == "xyz" else self.group_scales[name]
             decoded = th.as_tensor(arr[cells], device=device).to(th.float32)
-            groups[name] = decoded.mul_(th.as_tensor(scales, device=device)) if name != "f16" else decoded
+            groups[name] = decoded.mul_(th.as_tensor(scales, device=device))
         groups["const"] = th.as_tensor(self.const_values, device=device)  # per stack position (k, N, _)
         n, c = self.layout.points_per_frame, self.layout.num_channels
         out = th.empty((*cells.shape, n, c), dtype=th.float32, device=device)

@@ -28,7 +28,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_pointcloud.common.augmentations import Augmentation, make_augmentation
-from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
+from sb3_pointcloud.common.buffers import POINTS_KEY, PointCloudReplayBuffer
 from sb3_pointcloud.common.policies import PointCloudActor
 from sb3_pointcloud.common.torch_layers import is_point_cloud_space
 from sb3_pointcloud.drq.policies import DrQCnnPolicy, DrQMlpPolicy, DrQMultiInputPolicy, DrQPolicy
@@ -47,7 +47,7 @@ def repeat_obs(obs: PyTorchObs, n: int) -> PyTorchObs:
 
 def get_points_space(space: spaces.Space) -> spaces.Space:
     """The ``"points"`` entry of a Dict space, else the space itself."""
-    return space["points"] if isinstance(space, spaces.Dict) and "points" in space.spaces else space
+    return space[POINTS_KEY] if isinstance(space, spaces.Dict) and POINTS_KEY in space.spaces else space
 
 
 class DrQ(SAC):

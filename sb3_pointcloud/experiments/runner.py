@@ -381,11 +381,6 @@ def summarize(exp: ExperimentConfig, out: str | os.PathLike, seeds: int) -> dict
     figure = None
     references = random_reference(exp, out)
     if curves:
-        import inspect
-
-        kwargs: dict[str, Any] = {}
-        if references and "references" in inspect.signature(plot_learning_curves).parameters:
-            kwargs["references"] = references
         title = f"{exp.name}: mean ± std over seeds" + (" (shortened)" if exp.gpu_sized else "")
         figure = str(
             plot_learning_curves(
@@ -395,7 +390,7 @@ def summarize(exp: ExperimentConfig, out: str | os.PathLike, seeds: int) -> dict
                 smoothing=exp.smoothing,
                 ylabel=exp.ylabel,
                 normalize=exp.normalize,
-                **kwargs,
+                references=references,
             )
         )
     low, high = exp.normalize or (0.0, 1.0)
