@@ -185,7 +185,7 @@ def test_xyz_per_frame_scale_and_bad_coordinates():
     """xyz error stays within max |xyz| / 65534 of each frame, whatever the frame's scale; NaN/inf raise."""
     layout = PointCloudLayout(CHANNELS, 64, 1)
     space, action_space = PointCloudBox(layout), spaces.Box(-1, 1, (2,), np.float32)
-    ours = PointCloudReplayBuffer(10, space, action_space, "cpu")
+    ours = PointCloudReplayBuffer(10, space, action_space, "cpu", max_xyz_step=None)  # 50 m: 4.6 mm steps
     ref = ReplayBuffer(10, space, action_space, "cpu")
     rng = np.random.default_rng(0)
     for scale in (1e-3, 1.0, 50.0, 0.0):
@@ -201,6 +201,56 @@ def test_xyz_per_frame_scale_and_bad_coordinates():
         bad[0, 3, 1] = value
         with pytest.raises(ValueError, match="finite"):
             ours.add(bad, bad, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+
+
+@pytest.mark.parametrize("channel", [1, 4, 6])  # xyz, rgb, a float16 channel
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_values_are_refused_in_every_channel(channel, value):
+    layout = PointCloudLayout((*CHANNELS, "f0"), 16, 1)
+    buffer = PointCloudReplayBuffer(10, PointCloudBox(layout), spaces.Box(-1, 1, (2,), np.float32), "cpu")
+    bad = np.random.default_rng(0).random((1, 16, 7), dtype=np.float32)
+    bad[0, 5, channel] = value
+    with pytest.raises(ValueError, match=rf"finite.*\['{layout.channel_names[channel]}'\]"):
+        buffer.add(bad, bad, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+    assert buffer.size() == 0 and buffer.num_frames_written == 0  # nothing half-stored
+
+
+def test_far_outlier_warns_once():
+    """One point at 1e6 m makes the frame's int16 step ~30 m: warned (once), not silently coarsened."""
+    layout = PointCloudLayout(CHANNELS, 16, 1)
+    space, action_space = PointCloudBox(layout), spaces.Box(-1, 1, (2,), np.float32)
+    buffer = PointCloudReplayBuffer(10, space, action_space, "cpu")
+    frame = np.random.default_rng(0).random((1, 16, 6), dtype=np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a cloud within 10 m gives no warning
+        buffer.add(frame, frame, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+    frame[0, 0, 0] = 1e6
+    with pytest.warns(UserWarning, match="int16 coordinate step .* mm"):
+        buffer.add(frame, frame, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        buffer.add(frame, frame, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+    quiet = PointCloudReplayBuffer(10, space, action_space, "cpu", max_xyz_step=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        quiet.add(frame, frame, np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+
+
+def test_wrong_observations_are_refused():
+    layout = PointCloudLayout(CHANNELS, 16, 2)
+    space, action_space = PointCloudBox(layout), spaces.Box(-1, 1, (2,), np.float32)
+    args = (np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+    buffer = PointCloudReplayBuffer(10, space, action_space, "cpu")
+    good = space.sample()[None]
+    for bad in (good[:, :16], good[..., :6], np.concatenate([good, good])):
+        with pytest.raises(ValueError, match=r"shape .* expected \(1, 32, 8\)"):
+            buffer.add(bad, bad, *args)
+    with pytest.raises(ValueError, match="observation space"):
+        buffer.add({"points": good}, {"points": good}, *args)  # type: ignore[arg-type]
+    dict_space = spaces.Dict({"points": space, "state": spaces.Box(-1, 1, (3,), np.float32)})
+    dict_buffer = PointCloudReplayBuffer(10, dict_space, action_space, "cpu")
+    with pytest.raises(ValueError, match="keys"):
+        dict_buffer.add({"points": good}, {"points": good}, *args)
 
 
 def test_segmentation_channels_and_int16_xyz():

@@ -62,8 +62,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
     - ``x y z``: int16 with one float32 scale per frame, ``s = max |xyz| / 32767`` over the frame's
       points, absolute error <= ``s / 2 = max |xyz| / 65534`` (+ float32 rounding): 0.15 mm for a cloud
       within 10 m; or, with ``xyz_bound=B``, the fixed scale ``B / 32767``, absolute error <= ``B / 65534``
-      (values outside ``[-B, B]`` are clipped, with a warning). Non-finite coordinates raise
-      ``ValueError``.
+      (values outside ``[-B, B]`` are clipped, with a warning). A frame whose step ``s`` exceeds
+      ``max_xyz_step`` (default 1 mm, i.e. a point beyond 32.8 m: a far outlier coarsens the whole frame)
+      gives a warning, once per buffer.
     - ``r g b`` (clipped to [0, 1]): uint8, absolute error <= 1/510 (+ float32 rounding). With xyz, 9 bytes
       per point instead of SB3's 2 x 24.
     - integer channels (``integer_channels``; by default those whose name starts with ``"seg"`` or that
@@ -72,6 +73,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
     - other channels: float16 (relative error <= 2**-11).
     - one-hot frame ids and channels the observation space fixes (``low == high``): not stored, rebuilt
       at sample time (an observation outside its space is not detected there).
+
+    Non-finite values (NaN, inf) in any stored channel and observations of the wrong shape raise
+    ``ValueError``: nothing is stored silently wrong.
 
     Frame sharing: ``obs`` reuses the frames of the previous ``next_obs`` of the same env when the two
     are equal (checked exactly on the float32 arrays, so a reset, or a new ``learn()`` call, is detected
@@ -105,6 +109,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         separately and treat the task as infinite horizon task.
         https://github.com/DLR-RM/stable-baselines3/issues/284
     :param xyz_bound: ``None`` for a per-frame int16 scale, else the fixed bound ``B`` of the coordinates
+    :param max_xyz_step: warn when a frame's int16 coordinate step exceeds this (metres; ``None``: never)
     :param integer_channels: names of integer-valued channels (``None``: automatic, see above)
     :param frame_headroom: extra frames of the ring, as a fraction of its minimum size
     """
@@ -123,6 +128,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         xyz_bound: float | None = None,
         integer_channels: Sequence[str] | None = None,
         frame_headroom: float = 0.02,
+        max_xyz_step: float | None = 1e-3,
     ):
         # BaseBuffer only: ReplayBuffer.__init__ would allocate full float32 observation arrays
         super(ReplayBuffer, self).__init__(
@@ -152,6 +158,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         if xyz_bound is not None and xyz_bound <= 0:
             raise ValueError(f"xyz_bound must be positive, got {xyz_bound}")
         self.xyz_bound = xyz_bound
+        self.max_xyz_step = max_xyz_step
         self.frame_headroom = frame_headroom
         self._setup_channels(points_space, integer_channels)
 
@@ -262,7 +269,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         # Last next_obs per env (float32) and its frame counters, to detect continuing episodes
         self._last_next_points: np.ndarray | None = None
         self._last_next_indices = np.zeros((self.n_envs, k), dtype=np.int64)
-        self._clip_warned = False
+        self._clip_warned = self._step_warned = False
 
     def _allocate_frames(self, num_frames: int) -> None:
         n = self.layout.points_per_frame
@@ -309,8 +316,18 @@ class PointCloudReplayBuffer(ReplayBuffer):
     ) -> None:
         k, n = self.layout.frame_stack, self.layout.points_per_frame
         cf = self.num_frame_channels
+        if self.is_dict != isinstance(obs, dict) or self.is_dict != isinstance(next_obs, dict):
+            raise ValueError(
+                f"The buffer's observation space is {self.observation_space}, got obs of type "
+                f"{type(obs).__name__} and next_obs of type {type(next_obs).__name__}"
+            )
         if isinstance(obs, dict):
             assert isinstance(next_obs, dict)
+            for name, value in (("obs", obs), ("next_obs", next_obs)):
+                if set(value) != {POINTS_KEY, *self.extra_keys}:
+                    raise ValueError(
+                        f"{name} has keys {sorted(value)}, the buffer's space {sorted(self.observation_space)}"
+                    )
             points, next_points = obs[POINTS_KEY], next_obs[POINTS_KEY]
             for key in self.extra_keys:
                 self.extra_obs[key][self.pos] = np.array(obs[key]).reshape(self.extra_obs[key].shape[1:])
@@ -320,8 +337,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
         else:
             assert not isinstance(next_obs, dict)
             points, next_points = obs, next_obs
-        points = np.asarray(points, dtype=np.float32).reshape(self.n_envs, k, n, -1)
-        next_points = np.asarray(next_points, dtype=np.float32).reshape(self.n_envs, k, n, -1)
+        points = self._check_points(points, "obs").reshape(self.n_envs, k, n, -1)
+        next_points = self._check_points(next_points, "next_obs").reshape(self.n_envs, k, n, -1)
 
         # Decide, per env and stack position, which frame counter each of the 2k frames gets:
         # an existing counter (shared frame) or a new one (frames to write, in `new_frames` order)
@@ -373,6 +390,17 @@ class PointCloudReplayBuffer(ReplayBuffer):
             self.full = True
             self.pos = 0
 
+    def _check_points(self, points: Any, name: str) -> np.ndarray:
+        """float32 ``(n_envs, k * N, C)`` points, or a ValueError naming the expected shape."""
+        points = np.asarray(points, dtype=np.float32)
+        expected = (self.n_envs, *self.points_shape)
+        if points.shape != expected and not (self.n_envs == 1 and points.shape == expected[1:]):
+            raise ValueError(
+                f"{name} point cloud has shape {points.shape}, expected {expected} "
+                f"(n_envs, k * N, C) for the buffer's space {self.points_shape}"
+            )
+        return points
+
     def _ensure_capacity(self, num_new: int, min_reused: int) -> None:
         """Grow the frame ring if writing ``num_new`` frames would overwrite a frame still referenced."""
         # Frames referenced by a transition only get newer along the ring order of its slots, so after
@@ -394,6 +422,13 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     def _write_frames(self, frames: np.ndarray) -> None:
         """Encode ``(m, N, C_frame)`` float32 frames into the ring at the next ``m`` counters."""
+        finite = np.isfinite(frames)
+        if not finite.all():
+            bad = [self.layout.channel_names[c] for c in np.flatnonzero(~finite.all(axis=(0, 1)))]
+            raise ValueError(
+                f"Point clouds must be finite to be stored in the replay buffer, got "
+                f"{np.count_nonzero(~finite)} NaN/inf values in channels {bad}"
+            )
         xyz_codes, scales = self._encode_xyz(frames[..., :3])
         encoded = {"xyz": xyz_codes}
         for name, channels in self.groups.items():
@@ -425,14 +460,17 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     def _encode_xyz(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """int16 codes ``(m, N, 3)`` and float32 scales ``(m,)`` of ``m`` frames' coordinates."""
-        if not np.all(np.isfinite(xyz)):
-            raise ValueError(
-                "Point coordinates must be finite to be stored in the replay buffer, got "
-                f"{np.count_nonzero(~np.isfinite(xyz))} NaN/inf values"
-            )
         if self.xyz_bound is None:
             max_abs = np.abs(xyz).max(axis=(1, 2)) if xyz.size else np.zeros(len(xyz))
             scales = np.where(max_abs > 0, max_abs / _INT16_MAX, 1.0).astype(np.float32)
+            step = float(max_abs.max(initial=0.0)) / _INT16_MAX
+            if self.max_xyz_step is not None and step > self.max_xyz_step and not self._step_warned:
+                warnings.warn(
+                    f"A point at {max_abs.max():.4g} m from the origin makes the buffer's int16 coordinate "
+                    f"step {step * 1e3:.3g} mm for its whole frame (> max_xyz_step={self.max_xyz_step} m): "
+                    "crop the cloud (BoxCrop / DistanceClip) or pass xyz_bound to clip to a box"
+                )
+                self._step_warned = True
         else:
             if not self._clip_warned and np.any(np.abs(xyz) > self.xyz_bound):
                 warnings.warn(

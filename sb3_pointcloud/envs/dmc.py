@@ -38,6 +38,7 @@ from gymnasium import spaces
 
 from sb3_pointcloud.envs.obs_modes import (
     BASE_MODES,
+    check_num_points,
     check_obs_mode,
     frame_to_image,
     image_space,
@@ -225,11 +226,21 @@ def make_dmc(
     :param obs_mode: ``"state"``, ``"rgb"``, ``"rgbd"`` or ``"pointcloud"`` (xyz + rgb).
     :param frame_stack: frames to stack (clouds along the points axis, images along channels).
     :param frame: point-cloud coordinates, ``"camera_xy"`` (default) or ``"world"``.
-    :param num_points: agent points per cloud (``None``: the paper's target; ground gets a third).
+    :param num_points: agent points per cloud (``None``: the paper's target; ground gets a third); point-cloud
+        mode only.
     :param include_state: ``pointcloud`` mode: ``Dict(points, state)`` observations.
     :param kwargs: passed to :class:`DMCEnv`.
     """
     check_obs_mode(obs_mode)
+    check_num_points(num_points, obs_mode)
     env = DMCEnv(domain, task, obs_mode="state" if obs_mode == "pointcloud" else obs_mode, **kwargs)
     processor = dmc_processor(domain, task, frame, num_points) if obs_mode == "pointcloud" else None
     return wrap_observation(env, obs_mode, processor, frame_stack, include_state)
+
+
+def _default_num_points(env_kwargs: dict[str, Any]) -> int:
+    return task_defaults(env_kwargs["domain"], env_kwargs["task"])[1]
+
+
+#: What ``num_points=None`` resolves to (read by the Optuna sampler, :mod:`sb3_pointcloud.zoo`).
+make_dmc.default_num_points = _default_num_points  # type: ignore[attr-defined]

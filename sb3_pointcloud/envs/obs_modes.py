@@ -38,6 +38,26 @@ def check_obs_mode(obs_mode: str, allowed: tuple[str, ...] = OBS_MODES) -> str:
     return obs_mode
 
 
+def check_frame_stack(frame_stack: int) -> int:
+    """``frame_stack`` as an int >= 1 (a whole float such as ``3.0`` from YAML is accepted)."""
+    try:
+        whole = not isinstance(frame_stack, bool) and float(frame_stack).is_integer()
+    except (TypeError, ValueError):
+        whole = False
+    if not whole or frame_stack < 1:
+        raise ValueError(f"frame_stack must be a whole number >= 1 (1: no stacking), got {frame_stack!r}")
+    return int(frame_stack)
+
+
+def check_num_points(num_points: int | None, obs_mode: str) -> None:
+    """``num_points`` sizes point clouds only: refuse it in the other modes rather than ignore it."""
+    if num_points is not None and obs_mode != "pointcloud":
+        raise ValueError(
+            f"num_points={num_points} only applies to obs_mode='pointcloud', got obs_mode={obs_mode!r}; "
+            "drop num_points (the image size is the env's image_size)"
+        )
+
+
 def image_space(obs_mode: str, height: int, width: int) -> spaces.Box:
     """uint8 channels-last image space of an image mode."""
     channels = {"rgb": 3, "rgbd": 4}[check_obs_mode(obs_mode, IMAGE_MODES)]
@@ -113,6 +133,7 @@ def wrap_observation(
     :param include_state: ``pointcloud`` mode: observe ``Dict(points, state)``.
     """
     check_obs_mode(obs_mode)
+    frame_stack = check_frame_stack(frame_stack)
     if obs_mode == "pointcloud":
         if processor is None:
             raise ValueError("pointcloud mode needs a PointCloudProcessor")

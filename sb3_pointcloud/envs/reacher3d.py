@@ -32,6 +32,7 @@ from gymnasium import spaces
 from sb3_pointcloud.envs import REACHER3D_ID as REACHER3D_ID  # re-exported
 from sb3_pointcloud.envs.obs_modes import (
     BASE_MODES,
+    check_num_points,
     check_obs_mode,
     frame_to_image,
     image_space,
@@ -46,6 +47,7 @@ import mujoco  # noqa: E402  (after choosing the GL backend)
 
 WORKSPACE = 10.0
 CROP = 12.5  # workspace + largest radius
+NUM_POINTS = 128  # the paper's points per cloud
 
 REACHER3D_XML = """
 <mujoco model="reacher3d">
@@ -190,7 +192,7 @@ class Reacher3DEnv(gym.Env):
         self.camera.close()
 
 
-def reacher3d_processor(num_points: int = 128) -> PointCloudProcessor:
+def reacher3d_processor(num_points: int = NUM_POINTS) -> PointCloudProcessor:
     """Paper post-processing for 3D Reacher: drop the background, uniformly sample ``num_points``."""
     return PointCloudProcessor(GroupSampler({"agent": num_points}), steps=[BoxCrop([-CROP] * 3, [CROP] * 3)])
 
@@ -198,7 +200,7 @@ def reacher3d_processor(num_points: int = 128) -> PointCloudProcessor:
 def make_reacher3d(
     obs_mode: str = "pointcloud",
     frame_stack: int = 1,
-    num_points: int = 128,
+    num_points: int | None = None,
     include_state: bool = False,
     **kwargs: Any,
 ) -> gym.Env:
@@ -206,11 +208,20 @@ def make_reacher3d(
 
     :param obs_mode: ``"state"``, ``"rgb"``, ``"rgbd"`` or ``"pointcloud"`` (``(num_points, 6)`` xyz + rgb).
     :param frame_stack: frames to stack (clouds along the points axis, images along channels).
-    :param num_points: points per cloud.
+    :param num_points: points per cloud (``None``: the paper's 128); point-cloud mode only.
     :param include_state: ``pointcloud`` mode: ``Dict(points, state)`` observations.
     :param kwargs: passed to :class:`Reacher3DEnv`.
     """
     check_obs_mode(obs_mode)
+    check_num_points(num_points, obs_mode)
     env = Reacher3DEnv(obs_mode="state" if obs_mode == "pointcloud" else obs_mode, **kwargs)
-    processor = reacher3d_processor(num_points) if obs_mode == "pointcloud" else None
+    processor = reacher3d_processor(num_points or NUM_POINTS) if obs_mode == "pointcloud" else None
     return wrap_observation(env, obs_mode, processor, frame_stack, include_state)
+
+
+def _default_num_points(env_kwargs: dict[str, Any]) -> int:
+    return NUM_POINTS
+
+
+#: What ``num_points=None`` resolves to (read by the Optuna sampler, :mod:`sb3_pointcloud.zoo`).
+make_reacher3d.default_num_points = _default_num_points  # type: ignore[attr-defined]

@@ -108,7 +108,6 @@ def ensure_headless_gl() -> str:
 
 
 _LIVE_CAMERAS: weakref.WeakSet[MujocoCamera] = weakref.WeakSet()
-_ATEXIT_REGISTERED = False
 
 
 def _close_live_cameras() -> None:
@@ -117,13 +116,17 @@ def _close_live_cameras() -> None:
 
 
 def _track(camera: MujocoCamera) -> None:
-    """Free GL resources at exit, before the GL libraries' own handlers and module teardown (registered
-    after the first context exists, so it runs before MuJoCo's EGL display termination)."""
-    global _ATEXIT_REGISTERED
+    """Free GL resources at exit, before the GL libraries' own handlers and module teardown.
+
+    atexit runs handlers last-registered first, and MuJoCo's and dm_control's EGL modules register their
+    display termination when first used (dm_control: on import). So the hook is moved to the end of the
+    queue each time a context is created: it then runs before every termination registered so far. A
+    termination registered after the last context (dm_control imported later) is handled by
+    :meth:`MujocoCamera.close`, which disarms a context it can no longer free.
+    """
     _LIVE_CAMERAS.add(camera)
-    if not _ATEXIT_REGISTERED:
-        atexit.register(_close_live_cameras)
-        _ATEXIT_REGISTERED = True
+    atexit.unregister(_close_live_cameras)
+    atexit.register(_close_live_cameras)
 
 
 def _gl_context_class() -> Any:
@@ -291,9 +294,16 @@ class MujocoCamera:
                 self._gl.make_current()
                 self._context.free()
                 self._gl.free()
-            except Exception:  # interpreter shutdown: GL may already be gone
-                pass
+            except Exception:  # interpreter shutdown: the GL display may already be terminated
+                _disarm(self._gl)
             self._context = self._gl = None
 
     def __del__(self) -> None:
         self.close()
+
+
+def _disarm(gl_context: Any) -> None:
+    """Make a GL context that can no longer be freed (its display is gone) skip its own ``free`` in
+    ``__del__``, which would print "Exception ignored in GLContext.__del__" at exit."""
+    if getattr(gl_context, "_context", None) is not None:  # mujoco.egl and mujoco.osmesa keep it there
+        gl_context._context = None

@@ -118,12 +118,12 @@ def env_num_points(env_id: str, env_kwargs: Mapping[str, Any]) -> int | None:
         return None
     if isinstance(parameter.default, int):
         return parameter.default
-    # e.g. DMC: num_points=None means the paper's per-task target, resolved by the env itself
+    # e.g. DMC / Reacher3D: num_points=None means the env's (the paper's) default, which the factory tells
+    resolve = getattr(entry_point, "default_num_points", None)
+    if resolve is None:
+        return None
     try:
-        from sb3_pointcloud.envs.dmc import task_defaults
-
-        domain, task = spec.kwargs["domain"], spec.kwargs["task"]
-        return task_defaults(domain, task)[1]
+        return int(resolve({**spec.kwargs, **env_kwargs}))
     except Exception:
         return None
 
