@@ -56,8 +56,11 @@ def test_rotation_about_z():
 def test_jitter_per_point():
     x = clouds()
     noise = PointJitter(SPACE, sigma=0.01)(x)[..., :3] - x[..., :3]
-    assert (noise >= 0).all() and (noise <= 0.01 + 1e-6).all()
+    assert (noise.abs() <= 0.01 + 1e-6).all() and (noise < 0).any() and (noise > 0).any()
     assert not th.allclose(noise[0, 0], noise[0, 1])
+    # symmetric (the paper's code): the cloud is not moved on average (one-sided would move it 5 mm)
+    many = PointJitter(SPACE, sigma=0.01)(th.zeros(64, 256, 6))[..., :3]
+    assert many.mean().abs() < 2e-4
 
 
 def test_color_jitter():
@@ -139,7 +142,9 @@ def test_shift2d():
 
 
 def test_factory():
-    assert default_augmentations(SPACE) == ["shift", "rotate"]
+    assert default_augmentations(SPACE) == ["shift"]  # the paper shifts *or* rotates
+    assert [type(a) for a in make_augmentation("default", SPACE).augmentations] == [RandomShift3D]
+    assert [type(a) for a in make_augmentation("rotate", SPACE).augmentations] == [RandomZRotation]
     assert default_augmentations(IMAGE) == ["shift2d"]
     assert default_augmentations(spaces.Box(-1, 1, (4,))) == []
     assert default_augmentations(spaces.Dict({"state": spaces.Box(-1, 1, (4,))})) == []

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 import torch as th
 from envs import (
@@ -46,7 +47,11 @@ def test_defaults_and_aliases():
     assert th.isclose(model.log_ent_coef.exp(), th.tensor(0.1))
     assert model.actor.log_std_bounds == (-10.0, 2.0)
     assert model.policy.net_arch == [1024, 1024]
-    assert [type(a) for a in model.augment.augmentations] == [RandomShift3D, RandomZRotation]
+    assert [type(a) for a in model.augment.augmentations] == [RandomShift3D]  # shift *or* rotate
+    assert model.ent_coef_optimizer.defaults["betas"] == (0.5, 0.999)  # DrQ's temperature optimizer
+    assert model.actor.optimizer.defaults["betas"] == (0.9, 0.999)
+    rotate = DrQ("PointCloudPolicy", RandomCloudEnv(), augmentations="rotate", **TINY)
+    assert [type(a) for a in rotate.augment.augmentations] == [RandomZRotation]
     assert DrQ.policy_aliases == {
         "PointCloudPolicy": DrQPolicy,
         "MlpPolicy": DrQMlpPolicy,
@@ -100,7 +105,8 @@ def test_gradient_routing():
     assert not target.requires_grad
 
     policy.zero_grad(set_to_none=True)
-    critic_loss, features = model.critic_loss(data.observations, data.actions, target)
+    obs_copies = model.augment_copies(data.observations, model.n_estimate_copies)
+    critic_loss = model.critic_loss(obs_copies, data.actions, target)
     critic_loss.backward()
     g = grads(policy.critic)
     assert all(v for n, v in g.items() if n.startswith("features_extractor."))
@@ -109,11 +115,18 @@ def test_gradient_routing():
     assert not any(v for n, v in grads(policy.actor).items() if not n.startswith("features_extractor."))
 
     policy.zero_grad(set_to_none=True)
-    actor_loss, _ = model.actor_loss(features[:8], ent_coef)
+    features = model.actor_features(obs_copies[:8])
+    assert not features.requires_grad
+    actor_loss, log_prob = model.actor_loss(features, ent_coef)
     actor_loss.backward()
     assert not any(grads(policy.encoder).values())
     assert all(grads(policy.actor)[n] for n in grads(policy.actor) if not n.startswith("features_extractor."))
     assert not any(grads(policy.critic_target).values())
+
+    # DrQ's temperature loss reaches log alpha only
+    policy.zero_grad(set_to_none=True)
+    model.ent_coef_loss(log_prob).backward()
+    assert model.log_ent_coef.grad is not None and not any(grads(policy).values())
 
     # the actor's own forward pass (used when acting and by stock SAC.train) is detached too
     policy.zero_grad(set_to_none=True)
@@ -144,16 +157,93 @@ def test_critic_loss_is_mean_over_m_augmentations():
     model = filled(make_model(M=3))
     data = model.replay_buffer.sample(8)
     target = th.randn(8, 1)
-    th.manual_seed(2)
-    loss, features = model.critic_loss(data.observations, data.actions, target)
-    assert features.shape == (3 * 8, model.policy.encoder.features_dim)
-    th.manual_seed(2)
     aug = model.augment_copies(data.observations, 3)
+    loss = model.critic_loss(aug, data.actions, target)
     per_copy = []
     for m in range(3):
         qs = model.policy.q_values(model.policy.encode(aug[m * 8 : (m + 1) * 8]), data.actions)
         per_copy.append(0.5 * sum(th.nn.functional.mse_loss(q, target) for q in qs))
     th.testing.assert_close(loss, th.stack(per_copy).mean())
+
+
+def test_temperature_loss_is_drqs():
+    """alpha * (-log pi - target_entropy): d/d(log alpha) = alpha * mean(-log pi - H_target)."""
+    model = filled(make_model())
+    log_prob = th.tensor([[0.5], [-1.5], [2.0]])
+    model.log_ent_coef.grad = None
+    loss = model.ent_coef_loss(log_prob)
+    alpha = model.log_ent_coef.exp().detach()
+    expected = alpha * (-log_prob - model.target_entropy).mean()
+    th.testing.assert_close(loss.detach(), expected.reshape(()))
+    loss.backward()
+    th.testing.assert_close(model.log_ent_coef.grad, expected.reshape(1))
+
+
+def test_actor_step_re_encodes_after_the_critic_step(monkeypatch):
+    """DrQ's update_actor_and_alpha: the actor's features come from the encoder the critic step updated,
+    on the first augmented copy of the batch, without gradient."""
+    model = filled(make_model(augmentations=None))  # deterministic copies: features are reproducible
+    model._n_updates = 0
+    seen = {}
+    original = model.actor_loss
+
+    def spy(features, ent_coef):
+        seen["features"], seen["encoder"] = features, copy.deepcopy(model.policy.encoder.state_dict())
+        return original(features, ent_coef)
+
+    monkeypatch.setattr(model, "actor_loss", spy)
+    np_state = np.random.get_state()
+    before = copy.deepcopy(model.policy.encoder.state_dict())
+    model.train(gradient_steps=1, batch_size=8)
+    assert not seen["features"].requires_grad
+    changed = [k for k, v in before.items() if not th.equal(v, seen["encoder"][k])]
+    assert changed  # the critic step ran before the actor's features were computed
+    np.random.set_state(np_state)
+    data = model.replay_buffer.sample(8)
+    encoder = copy.deepcopy(model.policy.encoder)
+    encoder.load_state_dict(seen["encoder"])
+    with th.no_grad():
+        expected = model.policy.critic.extract_features(data.observations, encoder)
+    th.testing.assert_close(seen["features"], expected)
+
+
+@pytest.mark.parametrize("value", [2.0, 3])
+def test_whole_number_k_and_m_are_accepted(value):
+    model = make_model(K=value, M=value)
+    assert model.K == model.M == int(value) and isinstance(model.K, int)
+    model.learn(total_timesteps=24)
+
+
+@pytest.mark.parametrize("value", [2.5, 0, -1, "2", True, None])
+def test_other_k_and_m_are_refused(value):
+    with pytest.raises(ValueError, match="K must be a whole number"):
+        make_model(K=value)
+    with pytest.raises(ValueError, match="M must be a whole number"):
+        make_model(M=value)
+
+
+@pytest.mark.parametrize("kind", ["box", "dict"])
+def test_non_finite_observations_are_refused(kind):
+    from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+
+    env = make_env(kind)
+    model = make_model(env)
+    obs, _ = env.reset(seed=0)
+    bad = copy.deepcopy(obs)
+    (bad["points"] if kind == "dict" else bad)[3, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN/inf values"):
+        model.predict(bad)
+    with pytest.raises(ValueError, match="NaN/inf values"):
+        SAC("PointCloudPolicy", env, **TINY).predict(bad)
+    # learn(): a NaN stored by a plain SB3 buffer is caught in the first replay batch, not in torch.distributions
+    buffer_class = DictReplayBuffer if kind == "dict" else ReplayBuffer
+    for algo in (DrQ, SAC):
+        model = algo("PointCloudPolicy", env, replay_buffer_class=buffer_class, **TINY)
+        model.learn(total_timesteps=12)
+        stored = model.replay_buffer.observations
+        (stored["points"] if kind == "dict" else stored)[:] = np.inf
+        with pytest.raises(ValueError, match="NaN/inf values"):
+            model.train(gradient_steps=1, batch_size=8)
 
 
 def test_soft_updates_with_two_taus():

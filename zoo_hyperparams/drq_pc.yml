@@ -3,8 +3,8 @@
 # (https://arxiv.org/abs/2306.06799). Usage (docs/zoo.md):
 #   python -m rl_zoo3.train --algo drq_pc --env sb3_pointcloud/Reacher3D-v0 --conf-file zoo_hyperparams/drq_pc.yml
 # - Extractors and augmentations are given by name (PointCloudPolicy resolves 'pointnet' / 'sparseconv' /
-#   'cnn'; DrQ resolves augmentations: 'shift+rotate', a list, or {name: kwargs}), so RL Zoo's eval of the
-#   policy_kwargs string needs no imports.
+#   'cnn'; DrQ resolves augmentations: 'shift', 'rotate', 'shift+rotate', a list, or {name: kwargs}), so RL
+#   Zoo's eval of the policy_kwargs string needs no imports.
 # - Frame stacking is an env kwarg (frame_stack: clouds are stacked along the points axis); never use RL Zoo's
 #   `frame_stack` hyperparameter (VecFrameStack concatenates along the channel axis).
 # - The PlaNet action repeats are inside the DMC envs; n_timesteps counts agent steps: 500k env steps / repeat.
@@ -26,7 +26,7 @@ default: &dmc
   target_update_interval: 2
   actor_update_interval: 2
   ent_coef: auto_0.1
-  augmentations: shift+rotate
+  augmentations: shift  # the paper shifts *or* rotates (rotate, shift+rotate also accepted)
   K: 2
   M: 2
   # PointNet [64, 128, 256] -> 50 (LayerNorm + ReLU); actor / critic MLPs as in DrQ

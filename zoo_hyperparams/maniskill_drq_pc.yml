@@ -30,7 +30,7 @@ maniskill: &maniskill
   target_update_interval: 8
   actor_update_interval: 8
   ent_coef: auto_0.1
-  augmentations: shift+rotate
+  augmentations: shift  # the paper shifts *or* rotates (rotate, shift+rotate also accepted)
   K: 2
   M: 2
   policy_kwargs: "dict(features_extractor_kwargs=dict(visual_extractor_class='pointnet', features_dim=128, visual_extractor_kwargs=dict(mlp_dims=[128, 128, 256])), net_arch=[1024, 1024], log_std_bounds=(-10.0, 2.0))"

@@ -143,7 +143,10 @@ class RandomZRotation(PointCloudAugmentation):
 
 
 class PointJitter(PointCloudAugmentation):
-    """Per-point noise ``Unif(0, sigma)^3`` on xyz (the one per-point draw; paper: sigma = 0.01).
+    """Per-point noise ``Unif(-sigma, sigma)^3`` on xyz (the one per-point draw; paper: sigma = 0.01).
+
+    The paper's text says ``Unif(0, 0.01)``, its code draws from ``[-0.01, 0.01]``: the code's symmetric
+    range is used, since a one-sided draw also moves the whole cloud by ``sigma / 2`` on average.
 
     Paper: https://arxiv.org/abs/2306.06799
 
@@ -155,7 +158,7 @@ class PointJitter(PointCloudAugmentation):
         self.sigma = sigma
 
     def augment(self, x: th.Tensor) -> th.Tensor:
-        noise = self.uniform(0.0, self.sigma, x.shape[0], x.shape[1], 3, like=x)
+        noise = self.uniform(-self.sigma, self.sigma, x.shape[0], x.shape[1], 3, like=x)
         return th.cat([x[..., :3] + noise, x[..., 3:]], dim=-1)
 
 
@@ -318,8 +321,9 @@ AUGMENTATIONS: dict[str, Callable[..., BaseAugmentation]] = {
 
 
 def default_augmentations(observation_space: spaces.Space) -> list[str]:
-    """Paper defaults: ``["shift", "rotate"]`` for point clouds, ``["shift2d"]`` for images, none otherwise
-    (e.g. state vectors)."""
+    """Defaults: ``["shift"]`` for point clouds (the paper applies one 3D augmentation, a shift *or* a
+    z-rotation; the shift is the analogue of DrQ's), ``["shift2d"]`` for images, none otherwise (e.g. state
+    vectors)."""
     sub = observation_space
     if isinstance(sub, spaces.Dict):
         try:
@@ -328,7 +332,7 @@ def default_augmentations(observation_space: spaces.Space) -> list[str]:
             return []
     if is_image_space(sub, check_channels=False):
         return ["shift2d"]
-    return ["shift", "rotate"] if is_point_cloud_space(sub) else []
+    return ["shift"] if is_point_cloud_space(sub) else []
 
 
 def make_augmentation(
@@ -385,7 +389,7 @@ class AugmentedReplayBuffer(_AugmentedSampleMixin, ReplayBuffer):
     """SB3 ``ReplayBuffer`` whose samples are augmented: the hook to use the paper's augmentations with
     plain SAC (RAD-style, SB3's gradient routing), e.g.
     ``SAC("PointCloudPolicy", env, replay_buffer_class=AugmentedReplayBuffer,
-    replay_buffer_kwargs=dict(augmentations=["shift", "rotate"]))``.
+    replay_buffer_kwargs=dict(augmentations="shift"))``.
     For DrQ's averaged targets and routing use :class:`~sb3_pointcloud.drq.DrQ` instead.
 
     Paper: https://arxiv.org/abs/2306.06799

@@ -19,6 +19,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import Actor, SACPolicy
 from torch import nn
 
+from sb3_pointcloud.common.checks import check_finite_observation
 from sb3_pointcloud.common.torch_layers import default_extractor_class, get_extractor_class
 
 #: Paper's actor log-std bounds (Appendix A), tighter than SB3's ``[-20, 2]``.
@@ -55,6 +56,8 @@ class PointCloudActor(Actor):
         return data
 
     def extract_features(self, obs: PyTorchObs, features_extractor: BaseFeaturesExtractor) -> th.Tensor:
+        # predict() and stock SAC.train() (obs and next_obs) pass here once per batch
+        check_finite_observation(obs, "the policy (predict or SAC.train)")
         with th.set_grad_enabled(th.is_grad_enabled() and not self.detach_features):
             return super().extract_features(obs, features_extractor)
 

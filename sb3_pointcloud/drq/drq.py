@@ -7,7 +7,9 @@ point-cloud and image agents with DrQ (Kostrikov et al., https://arxiv.org/abs/2
   ``y = 1/K sum_k [r + gamma (1 - d) (min_i Q'_i(f'(aug_k(s')), a'_k) - alpha log pi(a'_k))]``
   with ``a'_k ~ pi(. | f(aug_k(s')))``, ``f`` the online encoder and ``f'`` the target encoder;
 - critic loss (DrQ eq. 4): ``1/M sum_m 1/2 sum_i (Q_i(f(aug_m(s)), a) - y)^2``, which trains ``f``;
-- actor and alpha losses of SAC on the detached features of the first augmented copy of ``s``.
+- then, as DrQ's ``update_actor_and_alpha``: the features of the first augmented copy ``aug_1(s)`` are
+  recomputed by the encoder the critic step just updated, detached, and feed SAC's actor loss and DrQ's
+  temperature loss ``alpha (-log pi(a|s) - target_entropy)`` (alpha's Adam with betas (0.5, 0.999)).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from torch.nn import functional as F
 
 from sb3_pointcloud.common.augmentations import Augmentation, make_augmentation
 from sb3_pointcloud.common.buffers import POINTS_KEY, PointCloudReplayBuffer
+from sb3_pointcloud.common.checks import as_whole_number, check_finite_observation
 from sb3_pointcloud.common.policies import PointCloudActor
 from sb3_pointcloud.common.torch_layers import is_point_cloud_space
 from sb3_pointcloud.drq.policies import DrQCnnPolicy, DrQMlpPolicy, DrQMultiInputPolicy, DrQPolicy
@@ -43,6 +46,13 @@ def repeat_obs(obs: PyTorchObs, n: int) -> PyTorchObs:
     if isinstance(obs, dict):
         return {k: repeat_obs(v, n) for k, v in obs.items()}  # type: ignore[misc]
     return obs.repeat(n, *([1] * (obs.dim() - 1)))
+
+
+def first_rows(obs: PyTorchObs, n: int) -> PyTorchObs:
+    """The first ``n`` rows of a batch (also for dict observations): the first of stacked copies."""
+    if isinstance(obs, dict):
+        return {k: v[:n] for k, v in obs.items()}
+    return obs[:n]
 
 
 def get_points_space(space: spaces.Space) -> spaces.Space:
@@ -64,15 +74,18 @@ class DrQ(SAC):
     :param learning_rate: Adam learning rate of actor, critic (with encoder) and alpha.
     :param tau: soft update coefficient of the target Q heads.
     :param encoder_tau: soft update coefficient of the target encoder.
-    :param ent_coef: entropy coefficient; ``"auto_0.1"`` learns it from 0.1.
+    :param ent_coef: entropy coefficient; ``"auto_0.1"`` learns it from 0.1, with DrQ's loss
+        ``alpha * (-log pi - target_entropy)``.
     :param target_update_interval: soft-update the targets every this many gradient steps.
     :param actor_update_interval: update actor and alpha every this many gradient steps.
     :param augmentations: names for :func:`~sb3_pointcloud.common.augmentations.make_augmentation`, or a
-        module; ``"default"``: shift + z-rotation for point clouds, random shift for images, none for state
+        module; ``"default"``: the random 3D shift for point clouds (the paper shifts *or* rotates; pass
+        ``"rotate"`` or ``"shift+rotate"`` for the others), DrQ's random shift for images, none for state
         vectors; ``None`` or empty: no augmentation, i.e. SAC's losses with DrQ's gradient routing
         (and K = M = 1).
     :param K: augmented copies of the next observation averaged in the target.
     :param M: augmented copies of the observation in the critic loss.
+    :param alpha_betas: Adam betas of the temperature optimizer (DrQ's ``(0.5, 0.999)``).
     :param replay_buffer_class: ``None``: :class:`~sb3_pointcloud.common.buffers.PointCloudReplayBuffer` for
         point-cloud observations (Box or Dict with ``"points"``), else SB3's default.
     :param kwargs: see :class:`stable_baselines3.SAC` for the other parameters.
@@ -113,6 +126,7 @@ class DrQ(SAC):
         augmentations: str | Sequence[str] | dict[str, dict[str, Any]] | nn.Module | None = "default",
         K: int = 2,
         M: int = 2,
+        alpha_betas: tuple[float, float] = (0.5, 0.999),
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
@@ -124,12 +138,11 @@ class DrQ(SAC):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        if K < 1 or M < 1:
-            raise ValueError(f"K and M must be >= 1, got K={K}, M={M}")
+        self.K, self.M = as_whole_number(K, "K"), as_whole_number(M, "M")
         self.encoder_tau = encoder_tau
-        self.actor_update_interval = actor_update_interval
+        self.actor_update_interval = as_whole_number(actor_update_interval, "actor_update_interval")
         self.augmentations = augmentations
-        self.K, self.M = K, M
+        self.alpha_betas = (float(alpha_betas[0]), float(alpha_betas[1]))
         super().__init__(
             policy,
             env,
@@ -147,7 +160,7 @@ class DrQ(SAC):
             optimize_memory_usage=optimize_memory_usage,
             n_steps=n_steps,
             ent_coef=ent_coef,
-            target_update_interval=target_update_interval,
+            target_update_interval=as_whole_number(target_update_interval, "target_update_interval"),
             target_entropy=target_entropy,
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
@@ -173,6 +186,10 @@ class DrQ(SAC):
                 f"DrQ needs a DrQPolicy (DrQ's gradient routing), got {type(self.policy).__name__}"
             )
         self.augment = make_augmentation(self.augmentations, self.observation_space).to(self.device)
+        if self.ent_coef_optimizer is not None:  # DrQ's temperature optimizer
+            self.ent_coef_optimizer = th.optim.Adam(
+                [self.log_ent_coef], lr=self.lr_schedule(1), betas=self.alpha_betas
+            )
 
     @property
     def n_target_copies(self) -> int:
@@ -224,18 +241,20 @@ class DrQ(SAC):
         )
         return targets.reshape(k, b, 1).mean(dim=0)
 
-    def critic_loss(
-        self, obs: PyTorchObs, actions: th.Tensor, target_q: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """DrQ eq. 4: SAC's critic loss averaged over M augmentations of ``obs``; also returns the features
-        (``(M * B, features_dim)``, with gradient to the encoder)."""
+    def critic_loss(self, obs_copies: PyTorchObs, actions: th.Tensor, target_q: th.Tensor) -> th.Tensor:
+        """DrQ eq. 4: SAC's critic loss averaged over the M augmented copies ``obs_copies`` (``M * B`` rows,
+        from :meth:`augment_copies`) of the observations; its gradient trains the encoder."""
         m = self.n_estimate_copies
-        features = self.policy.encode(self.augment_copies(obs, m))
-        current_q = self.policy.q_values(features, actions.repeat(m, 1))
+        current_q = self.policy.q_values(self.policy.encode(obs_copies), actions.repeat(m, 1))
         target_q = target_q.repeat(m, 1)
         loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
         assert isinstance(loss, th.Tensor)
-        return loss, features
+        return loss
+
+    def actor_features(self, obs: PyTorchObs) -> th.Tensor:
+        """Detached features for the actor and temperature losses, from the current encoder."""
+        with th.no_grad():
+            return self.policy.encode(obs)
 
     def actor_loss(self, features: th.Tensor, ent_coef: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """SAC's actor loss on detached features (the encoder is trained by the critic only)."""
@@ -244,6 +263,12 @@ class DrQ(SAC):
         log_prob = log_prob.reshape(-1, 1)
         q_pi = th.cat(self.policy.q_values(features, actions_pi), dim=1)
         return (ent_coef * log_prob - q_pi.min(dim=1, keepdim=True).values).mean(), log_prob
+
+    def ent_coef_loss(self, log_prob: th.Tensor) -> th.Tensor:
+        """DrQ's temperature loss ``alpha * (-log pi - target_entropy)`` (SB3 uses ``log alpha`` instead of
+        ``alpha``: the same fixed point, a different step size)."""
+        assert self.log_ent_coef is not None and isinstance(self.target_entropy, float)
+        return (self.log_ent_coef.exp() * (-log_prob - self.target_entropy).detach()).mean()
 
     def _current_ent_coef(self) -> th.Tensor:
         if self.log_ent_coef is not None:
@@ -261,32 +286,36 @@ class DrQ(SAC):
         for gradient_step in range(gradient_steps):
             step = self._n_updates + gradient_step
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            check_finite_observation(data.observations, "DrQ.train (a replay batch)")
+            check_finite_observation(data.next_observations, "DrQ.train (a replay batch)")
             discounts = data.discounts if data.discounts is not None else self.gamma
             if self.use_sde:
                 self.actor.reset_noise()
             ent_coef = self._current_ent_coef()
             ent_coefs.append(ent_coef.item())
 
-            # Critic: target averaged over K augmentations, loss averaged over M augmentations
+            # Critic: target averaged over K augmentations (eq. 3), loss over M augmentations (eq. 4)
             target_q = self.compute_target(
                 data.next_observations, data.rewards, data.dones, discounts, ent_coef
             )
-            critic_loss, features = self.critic_loss(data.observations, data.actions, target_q)
+            obs_copies = self.augment_copies(data.observations, self.n_estimate_copies)
+            critic_loss = self.critic_loss(obs_copies, data.actions, target_q)
             critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
 
-            # Actor and temperature, on the detached features of the first augmented copy
+            # Actor and temperature (DrQ's update_actor_and_alpha): the first augmented copy, re-encoded
+            # by the encoder just updated, detached
             if step % self.actor_update_interval == 0:
-                actor_loss, log_prob = self.actor_loss(features[:batch_size], ent_coef)
+                features = self.actor_features(first_rows(obs_copies, batch_size))
+                actor_loss, log_prob = self.actor_loss(features, ent_coef)
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()
                 self.actor.optimizer.step()
-                if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
-                    assert isinstance(self.target_entropy, float)
-                    ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                if self.ent_coef_optimizer is not None:
+                    ent_coef_loss = self.ent_coef_loss(log_prob)
                     ent_coef_losses.append(ent_coef_loss.item())
                     self.ent_coef_optimizer.zero_grad()
                     ent_coef_loss.backward()

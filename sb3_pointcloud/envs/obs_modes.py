@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_pointcloud.common.checks import as_whole_number
 from sb3_pointcloud.common.wrappers.pointcloud import PointCloudFrameStack, PointCloudObservation
 from sb3_pointcloud.pointcloud.camera import CameraFrame
 from sb3_pointcloud.pointcloud.processing import PointCloudProcessor
@@ -40,13 +41,7 @@ def check_obs_mode(obs_mode: str, allowed: tuple[str, ...] = OBS_MODES) -> str:
 
 def check_frame_stack(frame_stack: int) -> int:
     """``frame_stack`` as an int >= 1 (a whole float such as ``3.0`` from YAML is accepted)."""
-    try:
-        whole = not isinstance(frame_stack, bool) and float(frame_stack).is_integer()
-    except (TypeError, ValueError):
-        whole = False
-    if not whole or frame_stack < 1:
-        raise ValueError(f"frame_stack must be a whole number >= 1 (1: no stacking), got {frame_stack!r}")
-    return int(frame_stack)
+    return as_whole_number(frame_stack, "frame_stack (1: no stacking)")
 
 
 def check_num_points(num_points: int | None, obs_mode: str) -> None:

@@ -172,7 +172,7 @@ def augmentation_override(augment: bool) -> dict[str, Any]:
 def reacher3d_agent(
     label: str, obs_mode: str, augment: bool, overrides: dict[str, Any] | None = None, **env_kwargs: Any
 ) -> AgentConfig:
-    """A Reacher3D agent: DrQ (the zoo file's augmentations: 3D shift + rotation, or DrQ's image shift) or
+    """A Reacher3D agent: DrQ (the zoo file's augmentations: the 3D random shift, or DrQ's image shift) or
     "SAC" (the same without augmentation), from ``drq_pc.yml`` (clouds) or ``drq.yml`` (images)."""
     policy = "PointCloudPolicy" if obs_mode == "pointcloud" else "CnnPolicy"
     policy_kwargs = REACHER3D_POINTNET if obs_mode == "pointcloud" else REACHER3D_CNN
@@ -198,6 +198,12 @@ DRQ_RGB = reacher3d_agent("DrQ RGB", "rgb", augment=True)
 SPARSECONV = dict(policy_kwargs=REACHER3D_SPARSECONV)
 SAC_SPARSECONV = reacher3d_agent("SAC SparseConv", "pointcloud", augment=False, overrides=SPARSECONV)
 DRQ_SPARSECONV = reacher3d_agent("DrQ SparseConv", "pointcloud", augment=True, overrides=SPARSECONV)
+#: The paper's other 3D augmentation, a z-rotation alone (the DrQ agents above shift)
+ROTATE = dict(augmentations="rotate")
+DRQ_POINTNET_ROTATE = reacher3d_agent("DrQ PointNet rotate", "pointcloud", augment=True, overrides=ROTATE)
+DRQ_SPARSECONV_ROTATE = reacher3d_agent(
+    "DrQ SparseConv rotate", "pointcloud", augment=True, overrides={**SPARSECONV, **ROTATE}
+)
 #: Shifts of the robustness analyses: [Δ, Δ, Δ] m for clouds, Δ pixels for images
 ROBUSTNESS_SHIFTS: dict[str, Any] = dict(
     point_shifts=[0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 4.0], pixel_shifts=[0, 1, 2, 4, 8], n_observations=256
@@ -334,16 +340,24 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ),
         ExperimentConfig(
             name="augmentation",
-            description="PointNet and SparseConvNet with / without 3D augmentation (Sec. 4.2, Fig. 6).",
-            agents=[SAC_POINTNET, DRQ_POINTNET, SAC_SPARSECONV, DRQ_SPARSECONV],
+            description="PointNet and SparseConvNet without 3D augmentation, with the random shift and with the "
+            "z-rotation, each alone as in the paper (Sec. 4.2, Fig. 6).",
+            agents=[
+                SAC_POINTNET,
+                DRQ_POINTNET,
+                DRQ_POINTNET_ROTATE,
+                SAC_SPARSECONV,
+                DRQ_SPARSECONV,
+                DRQ_SPARSECONV_ROTATE,
+            ],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,
             **reacher,  # type: ignore[arg-type]
         ),
         ExperimentConfig(
             name="more-augmentations",
-            description="PointNet with random jitter, colour jitter or point dropout alone vs shift + "
-            "rotation and none (Sec. 4.3, Fig. moreaugs).",
+            description="PointNet with random jitter, colour jitter or point dropout alone vs the random "
+            "shift and none (Sec. 4.3, Fig. moreaugs).",
             agents=[SAC_POINTNET, DRQ_POINTNET, *MORE_AUGMENTATION_AGENTS],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,

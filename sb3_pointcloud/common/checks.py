@@ -1,0 +1,50 @@
+"""Input checks that turn bad values into clear errors at the boundary, instead of failures deep inside
+``torch.distributions`` or silently wrong training (https://arxiv.org/abs/2306.06799 pipeline)."""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch as th
+
+
+def _non_finite_count(value: Any) -> int:
+    if isinstance(value, th.Tensor):
+        if not value.is_floating_point():
+            return 0
+        # one reduction, no copy; the count is only computed on failure
+        return 0 if bool(th.isfinite(value).all()) else int((~th.isfinite(value)).sum())
+    array = np.asarray(value)
+    if not np.issubdtype(array.dtype, np.floating):
+        return 0
+    return int(np.count_nonzero(~np.isfinite(array)))
+
+
+def check_finite_observation(obs: Any, where: str) -> None:
+    """Raise ``ValueError`` if a (batch of) observation(s) holds NaN or inf, naming the entry.
+
+    :param obs: a tensor / array or a dict of them (integer entries, e.g. uint8 images, always pass).
+    :param where: what received the observation, for the message (``"predict"``, ``"a replay batch"``).
+    """
+    entries = obs.items() if isinstance(obs, Mapping) else [(None, obs)]
+    for key, value in entries:
+        count = _non_finite_count(value)
+        if count:
+            entry = "" if key is None else f" entry {key!r}"
+            raise ValueError(
+                f"Observation{entry} given to {where} has {count} NaN/inf values: the env produced "
+                "non-finite values (e.g. NaN coordinates or state); fix the env or drop such points in "
+                "post-processing"
+            )
+
+
+def as_whole_number(value: Any, name: str, minimum: int = 1) -> int:
+    """``value`` as an int >= ``minimum``: ints and whole floats (``2.0`` from YAML or ``-params``) pass,
+    anything else raises ``ValueError``."""
+    whole = isinstance(value, numbers.Real) and not isinstance(value, bool) and float(value).is_integer()
+    if not whole or value < minimum:
+        raise ValueError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+    return int(value)
