@@ -18,7 +18,7 @@ from sb3_pointcloud.common.augmentations import (
     make_augmentation,
 )
 from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
-from sb3_pointcloud.common.policies import PointCloudPolicy, register_policy_aliases
+from sb3_pointcloud.common.policies import PointCloudPolicy
 from sb3_pointcloud.common.torch_layers import (
     DrQCNNExtractor,
     PointCloudDictExtractor,
@@ -35,6 +35,7 @@ from sb3_pointcloud.pointcloud import (
     PointCloudLayout,
     PointCloudProcessor,
 )
+from sb3_pointcloud.policy_aliases import register_policy_aliases
 from sb3_pointcloud.version import __version__
 
 register_policy_aliases()

@@ -235,7 +235,7 @@ def test_non_finite_observations_are_refused(kind):
         model.predict(bad)
     with pytest.raises(ValueError, match="NaN/inf values"):
         SAC("PointCloudPolicy", env, **TINY).predict(bad)
-    # learn(): a NaN stored by a plain SB3 buffer is caught in the first replay batch, not in torch.distributions
+    # learn(): a NaN stored by a plain SB3 buffer is caught in the first replay batch
     buffer_class = DictReplayBuffer if kind == "dict" else ReplayBuffer
     for algo in (DrQ, SAC):
         model = algo("PointCloudPolicy", env, replay_buffer_class=buffer_class, **TINY)

@@ -1,6 +1,8 @@
 """Reacher3D and the PlaNet DMC tasks in every observation mode, registration, seeding, vec envs, stats."""
 
 import multiprocessing as mp
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
@@ -18,6 +20,7 @@ from sb3_pointcloud.pointcloud import PointCloudBox
 
 pytest.importorskip("dm_control")
 from sb3_pointcloud.envs.dmc import PLANET_TASKS, DMCEnv, dmc_processor
+from sb3_pointcloud.envs.reacher3d import REACHER3D_ID as REACHER_ID
 from sb3_pointcloud.envs.reacher3d import Reacher3DEnv, make_reacher3d
 
 register_envs()
@@ -263,3 +266,51 @@ def test_include_state_gives_dict():
 def test_pointcloud_mode_is_refused_by_base_classes():
     with pytest.raises(ValueError, match="factory"):
         DMCEnv("cheetah", "run", obs_mode="pointcloud")
+
+
+@pytest.mark.parametrize("env_id", [REACHER_ID, "sb3_pointcloud/dmc-cartpole-swingup-v0"])
+@pytest.mark.parametrize("obs_mode", ["pointcloud", "rgb"])
+@pytest.mark.parametrize("frame_stack", [0, -1, 2.5, True])
+def test_bad_frame_stack_is_refused(env_id, obs_mode, frame_stack):
+    with pytest.raises(ValueError, match="frame_stack"):
+        gym.make(env_id, obs_mode=obs_mode, frame_stack=frame_stack)
+
+
+def test_whole_float_frame_stack_is_accepted():
+    env = gym.make(REACHER_ID, obs_mode="rgb", frame_stack=2.0, image_size=16)
+    assert env.observation_space.shape == (16, 16, 6)
+
+
+@pytest.mark.parametrize("env_id", [REACHER_ID, "sb3_pointcloud/dmc-cartpole-swingup-v0"])
+@pytest.mark.parametrize("obs_mode", ["rgb", "rgbd", "state"])
+def test_num_points_outside_pointcloud_mode_is_refused(env_id, obs_mode):
+    with pytest.raises(ValueError, match="num_points=64 only applies to obs_mode='pointcloud'"):
+        gym.make(env_id, obs_mode=obs_mode, num_points=64)
+    assert gym.make(env_id, obs_mode="pointcloud", num_points=64).observation_space.shape[0] >= 64
+
+
+EXIT_SCRIPT = """
+import gymnasium as gym
+import sb3_pointcloud
+reacher = gym.make("sb3_pointcloud/Reacher3D-v0")
+reacher.reset(seed=0)
+{second}
+print("done")
+"""
+
+
+@pytest.mark.parametrize(
+    "second",
+    [
+        # dm_control registers its EGL termination on import, after the first camera's exit hook
+        'dmc = gym.make("sb3_pointcloud/dmc-cartpole-swingup-v0"); dmc.reset(seed=0)',
+        # ... and here after the last camera was created
+        "import sb3_pointcloud.envs.dmc",
+    ],
+)
+def test_interpreter_exit_is_silent_with_envs_left_open(second):
+    result = subprocess.run(
+        [sys.executable, "-c", EXIT_SCRIPT.format(second=second)], capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0 and result.stdout.strip() == "done", result.stderr
+    assert "Exception ignored" not in result.stderr and "EGL" not in result.stderr, result.stderr

@@ -120,7 +120,14 @@ def test_pointnet_permutation_invariance():
     th.testing.assert_close(ext(x), ext(x[:, perm]))
 
 
-@pytest.mark.parametrize("cls,kwargs", [(PointNetExtractor, {}), (SparseConvExtractor, SMALL_SPARSE)])
+@pytest.mark.parametrize(
+    "cls,kwargs",
+    [
+        (PointNetExtractor, {}),
+        (SparseConvExtractor, SMALL_SPARSE),
+        (SparseConvExtractor, {**SMALL_SPARSE, "voxel_pool": "mean"}),
+    ],
+)
 def test_padding_invariance(cls, kwargs):
     """A cloud padded by repeating some of its points gives the same features as the cloud itself."""
     th.manual_seed(0)
@@ -139,6 +146,38 @@ def test_sparse_conv_permutation_invariance():
     ext = SparseConvExtractor(CLOUD, **SMALL_SPARSE)
     x = cloud_batch(CLOUD)
     th.testing.assert_close(ext(x), ext(x[:, th.randperm(x.shape[1])]))
+
+
+def test_voxel_mean_is_over_distinct_points():
+    """voxel_pool="mean" (the paper's code) averages the distinct points of a voxel: repeats do not pull it,
+    while a plain mean over all points would be."""
+    from sb3_pointcloud.common.torch_layers import distinct_point_weights
+
+    th.manual_seed(0)
+    space = spaces.Box(-np.inf, np.inf, (5, 3), np.float32)
+    ext = SparseConvExtractor(space, voxel_size=10.0, point_mlp_dims=(4,), conv_dims=(4,), voxel_pool="mean")
+    x = th.rand(1, 4, 3)  # one voxel
+    padded = th.cat([x, x[:, :1]], dim=1)  # the first point twice
+    th.testing.assert_close(distinct_point_weights(padded), th.tensor([[0.5, 1, 1, 1, 0.5]]))
+    _, pooled = ext.voxelize(padded)
+    th.testing.assert_close(pooled, ext.point_mlp(x).mean(dim=1))
+    assert not th.allclose(pooled, ext.point_mlp(padded).mean(dim=1))
+    # the same point in two samples is not a repeat
+    th.testing.assert_close(distinct_point_weights(th.cat([x, x])), th.ones(2, 4))
+    with pytest.raises(ValueError, match="voxel_pool"):
+        SparseConvExtractor(space, voxel_pool="sum")
+
+
+def test_voxel_pool_mean_learns_and_differs_from_max():
+    th.manual_seed(0)
+    x = cloud_batch(CLOUD)
+    mean = SparseConvExtractor(CLOUD, **SMALL_SPARSE, voxel_pool="mean")
+    maxed = SparseConvExtractor(CLOUD, **SMALL_SPARSE)
+    maxed.load_state_dict(mean.state_dict())
+    assert not th.allclose(mean(x), maxed(x))
+    th.testing.assert_close(mean(x), mean(x[:, th.randperm(x.shape[1])]))
+    mean(x).sum().backward()
+    assert all(p.grad is not None and th.isfinite(p.grad).all() for p in mean.parameters())
 
 
 def test_sparse_conv_samples_independent():

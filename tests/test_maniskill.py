@@ -226,6 +226,13 @@ def test_pickcube_spaces_shapes_dtypes(pick_env):
 
 
 @pytest.mark.maniskill
+def test_pickcube_passes_sb3_env_checker(pick_env):
+    from stable_baselines3.common.env_checker import check_env
+
+    check_env(pick_env, warn=False)
+
+
+@pytest.mark.maniskill
 def test_pickcube_ground_removed_and_counts(pick_env):
     obs, info = pick_env.reset(seed=1)
     points = obs["points"]

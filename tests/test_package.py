@@ -34,3 +34,23 @@ def test_import_does_not_pull_heavy_optional_packages():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_common_depends_on_nothing_above_it():
+    """`common/` (extractors, buffers, policies) imports only itself, `pointcloud/` and the leaf
+    `viz.colors`: no cycle with `drq/` (the aliases are registered by `sb3_pointcloud.policy_aliases`)."""
+    import ast
+
+    allowed = ("sb3_pointcloud.common", "sb3_pointcloud.pointcloud", "sb3_pointcloud.viz.colors")
+    offending = []
+    for path in (ROOT / "sb3_pointcloud" / "common").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            for name in names:
+                if name.startswith("sb3_pointcloud") and not name.startswith(allowed):
+                    offending.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {name}")
+    assert not offending, offending

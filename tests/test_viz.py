@@ -175,8 +175,8 @@ def test_model_actions(tmp_path):
 
 
 def test_saved_drq_model_drives_the_viewer(tmp_path):
-    from sb3_pointcloud.common.policies import register_policy_aliases
     from sb3_pointcloud.drq import DrQ
+    from sb3_pointcloud.policy_aliases import register_policy_aliases
 
     register_policy_aliases()
     DrQ("PointCloudPolicy", make_cloud_env(), learning_starts=1000, buffer_size=10).save(tmp_path / "m.zip")

@@ -3,7 +3,9 @@
 #   python -m rl_zoo3.train --algo sac --env sb3_pointcloud/Reacher3D-v0 --conf-file zoo_hyperparams/sac.yml
 # Stock SAC has no encoder tau (0.05) and no actor update interval (2), and trains a shared extractor with the
 # actor loss (SB3); here actor and critic have their own extractor (share_features_extractor=False, SB3's
-# default). For the paper's SAC exactly, use `--algo drq_pc` (or `drq`) with `augmentations: null`
+# default). Nor does it have the paper's target update interval 2: SB3's SAC tests `gradient_step %
+# target_update_interval` with the index of the gradient step *within one train() call*, which is always 0
+# with gradient_steps=1, so the entry would be a no-op; it is left at SB3's 1 (targets updated every step). For the paper's SAC exactly, use `--algo drq_pc` (or `drq`) with `augmentations: null`
 # (-params augmentations:None): DrQ without augmentation is SAC with DrQ's encoder routing and intervals.
 # Point-cloud entries use the plain ids (obs_mode in env_kwargs), image entries the ids with the mode baked in.
 
@@ -18,7 +20,6 @@ default: &dmc
   batch_size: 256
   gamma: 0.99
   tau: 0.01
-  target_update_interval: 2
   ent_coef: auto_0.1
   policy_kwargs: "dict(features_extractor_class='pointnet', features_extractor_kwargs=dict(features_dim=50, mlp_dims=[64, 128, 256]), net_arch=[1024, 1024], log_std_bounds=(-10.0, 2.0))"
 default-rgb: &dmc_rgb  # (anchor only)

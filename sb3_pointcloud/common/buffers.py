@@ -326,7 +326,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
             for name, value in (("obs", obs), ("next_obs", next_obs)):
                 if set(value) != {POINTS_KEY, *self.extra_keys}:
                     raise ValueError(
-                        f"{name} has keys {sorted(value)}, the buffer's space {sorted(self.observation_space)}"
+                        f"{name} has keys {sorted(value)}, the buffer's space "
+                        f"{sorted([POINTS_KEY, *self.extra_keys])}"
                     )
             points, next_points = obs[POINTS_KEY], next_obs[POINTS_KEY]
             for key in self.extra_keys:

@@ -3,7 +3,8 @@
 :class:`PointCloudPolicy` is a stock SB3 :class:`~stable_baselines3.sac.policies.SACPolicy` whose default
 features extractor suits the observation space (PointNet for clouds, the Dict extractor for
 ``{"points", "state"}``, the DrQ CNN for images) and whose actor bounds ``log_std`` to the paper's
-``[-10, 2]``. After :func:`register_policy_aliases`, ``SAC("PointCloudPolicy", env)`` works with stock SAC.
+``[-10, 2]``. ``import sb3_pointcloud`` registers it (:mod:`sb3_pointcloud.policy_aliases`), so
+``SAC("PointCloudPolicy", env)`` works with stock SAC.
 
 Paper: "On the Efficacy of 3D Point Cloud Reinforcement Learning", https://arxiv.org/abs/2306.06799
 """
@@ -154,14 +155,3 @@ class PointCloudPolicy(SACPolicy):
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> PointCloudActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         return PointCloudActor(**actor_kwargs, log_std_bounds=self.log_std_bounds).to(self.device)
-
-
-def register_policy_aliases() -> None:
-    """Make ``"PointCloudPolicy"`` usable by name with stock SB3 SAC (and with DrQ). Idempotent."""
-    from stable_baselines3 import SAC
-
-    from sb3_pointcloud.drq.drq import DrQ
-    from sb3_pointcloud.drq.policies import DrQPolicy
-
-    SAC.policy_aliases["PointCloudPolicy"] = PointCloudPolicy
-    DrQ.policy_aliases["PointCloudPolicy"] = DrQPolicy

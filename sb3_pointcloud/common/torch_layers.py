@@ -4,7 +4,8 @@ All follow "On the Efficacy of 3D Point Cloud Reinforcement Learning" (https://a
 Appendix A, and are SB3 :class:`~stable_baselines3.common.torch_layers.BaseFeaturesExtractor` s:
 
 - :class:`PointNetExtractor`: shared per-point MLP, max-pool over points, Linear + LayerNorm.
-- :class:`SparseConvExtractor`: point MLP, voxel max-pool, 3 submanifold sparse 3D convs, global max-pool.
+- :class:`SparseConvExtractor`: point MLP, voxel pooling (max, or the paper code's mean over distinct
+  points), 3 submanifold sparse 3D convs, global max-pool.
 - :class:`DrQCNNExtractor`: the image encoder of DrQ (https://arxiv.org/abs/2004.13649).
 - :class:`PointCloudDictExtractor`: one of the above on ``"points"`` (or the image key) + the other entries
   (``"state"``) flattened and concatenated.
@@ -149,9 +150,16 @@ class PointNetExtractor(BaseFeaturesExtractor):
 
 
 class SparseConvExtractor(BaseFeaturesExtractor):
-    """SparseConvNet encoder of the paper: a 2-layer point MLP to 128 channels, voxelisation with a max per
-    voxel (repeated points cannot shift it), 3 submanifold sparse 3D convolutions (kernel 3, stride 1) with
-    LayerNorm and ReLU except after the last, a global max-pool per sample, then Linear + LayerNorm.
+    """SparseConvNet encoder of the paper: a 2-layer point MLP to 128 channels, voxelisation with one feature
+    per voxel, 3 submanifold sparse 3D convolutions (kernel 3, stride 1) with LayerNorm and ReLU except after
+    the last, a global max-pool per sample, then Linear + LayerNorm.
+
+    Voxel pooling (``voxel_pool``): the paper's code averages the point features of a voxel (torchsparse's
+    voxelize). Clouds here are padded to a fixed size by repeating points, which would pull a plain mean
+    towards the repeated points, so ``"mean"`` averages over the *distinct* points of the voxel (each point
+    weighted by one over its number of copies in the sample, found by a 64-bit hash of its values).
+    ``"max"`` (default) is unchanged by repeats by construction, needs no de-duplication and is what the
+    results in ``docs/results.md`` used.
 
     Paper: https://arxiv.org/abs/2306.06799 (Appendix A, ManiSkill).
 
@@ -161,6 +169,7 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     :param point_mlp_dims: widths of the point MLP applied before voxelisation.
     :param conv_dims: output channels of the sparse convolutions.
     :param backend: ``"torch"`` (pure PyTorch, CPU and CUDA) or ``"spconv"`` (CUDA, needs spconv).
+    :param voxel_pool: ``"max"`` or ``"mean"`` (over distinct points) of the point features of a voxel.
     """
 
     def __init__(
@@ -171,11 +180,15 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         point_mlp_dims: Sequence[int] = (128, 128),
         conv_dims: Sequence[int] = (64, 128, 128),
         backend: str = "torch",
+        voxel_pool: str = "max",
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
         if backend not in ("torch", "spconv"):
             raise ValueError(f"backend must be 'torch' or 'spconv', got {backend!r}")
+        if voxel_pool not in ("max", "mean"):
+            raise ValueError(f"voxel_pool must be 'max' or 'mean', got {voxel_pool!r}")
+        self.voxel_pool = voxel_pool
         if voxel_size <= 0:
             raise ValueError(f"voxel_size must be positive, got {voxel_size}")
         self.voxel_size = voxel_size
@@ -198,14 +211,20 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         self.head = nn.Sequential(nn.Linear(in_dim, features_dim), nn.LayerNorm(features_dim))
 
     def voxelize(self, points: th.Tensor) -> tuple[sc.VoxelGrid, th.Tensor]:
-        """Voxels of a batch of clouds and their max-pooled point-MLP features ``(V, C)``."""
+        """Voxels of a batch of clouds and their pooled point-MLP features ``(V, C)``."""
         b, n, _ = points.shape
         feats = self.point_mlp(points).reshape(b * n, -1)
         coords = th.floor(points[..., :3].reshape(b * n, 3) / self.voxel_size)
         batch_index = th.arange(b, device=points.device).repeat_interleave(n)
         grid = sc.voxelize(coords, batch_index, b)
-        voxel_feats = _segment_max(feats, grid.point_to_voxel, grid.num_voxels)
-        return grid, voxel_feats
+        if self.voxel_pool == "max":
+            return grid, _segment_max(feats, grid.point_to_voxel, grid.num_voxels)
+        weights = distinct_point_weights(points).reshape(b * n, 1).to(feats.dtype)
+        sums = feats.new_zeros(grid.num_voxels, feats.shape[1]).index_add_(
+            0, grid.point_to_voxel, weights * feats
+        )
+        counts = weights.new_zeros(grid.num_voxels, 1).index_add_(0, grid.point_to_voxel, weights)
+        return grid, sums / counts
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         grid, x = self.voxelize(observations)
@@ -226,6 +245,28 @@ class SparseConvExtractor(BaseFeaturesExtractor):
                     x = x.relu_()
             batch_index = grid.batch_index
         return self.head(_segment_max(x, batch_index, grid.batch_size))
+
+
+def distinct_point_weights(points: th.Tensor) -> th.Tensor:
+    """``1 / (copies of the point in its sample)`` for every point of ``(B, N, C)`` clouds, ``(B, N)``: the
+    weights that make a sum over points a sum over distinct points (padding repeats points).
+
+    Equal points are found by a 64-bit hash of their float32 bit patterns and sample index (a collision, of
+    probability ~1e-8 for 10^6 points, would only split a weight between two points)."""
+    b, n, c = points.shape
+    bits = points.detach().float().contiguous().view(th.int32).long().reshape(b * n, c)
+    multipliers = th.tensor(_HASH_MULTIPLIERS[: c + 1], dtype=th.long, device=points.device)
+    sample = th.arange(b, device=points.device).repeat_interleave(n)
+    keys = (bits * multipliers[1:]).sum(dim=1) + sample * multipliers[0]
+    _, inverse, counts = th.unique(keys, return_inverse=True, return_counts=True)
+    return (1.0 / counts[inverse].to(points.dtype)).reshape(b, n)
+
+
+#: Odd 63-bit multipliers of the point hash (fixed, so results are reproducible)
+_HASH_MULTIPLIERS = [
+    int(v) | 1
+    for v in th.randint(1, 2**62, (256,), generator=th.Generator().manual_seed(2306_06799)).tolist()
+]
 
 
 def _segment_max(values: th.Tensor, index: th.Tensor, num_segments: int) -> th.Tensor:

@@ -340,8 +340,8 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ),
         ExperimentConfig(
             name="augmentation",
-            description="PointNet and SparseConvNet without 3D augmentation, with the random shift and with the "
-            "z-rotation, each alone as in the paper (Sec. 4.2, Fig. 6).",
+            description="PointNet and SparseConvNet without 3D augmentation, with the random shift and "
+            "with the z-rotation, each alone as in the paper (Sec. 4.2, Fig. 6).",
             agents=[
                 SAC_POINTNET,
                 DRQ_POINTNET,

@@ -74,7 +74,7 @@ def register() -> None:
     except ImportError:  # pragma: no cover - envs not available
         pass
     try:
-        from sb3_pointcloud.common.policies import register_policy_aliases
+        from sb3_pointcloud.policy_aliases import register_policy_aliases
 
         register_policy_aliases()
     except ImportError:  # pragma: no cover

@@ -231,11 +231,9 @@ def make_env(env_id: str, env_kwargs: dict | None = None) -> gym.Env:
 
 def load_model(path: str, algo: str, env: gym.Env | None = None):
     """Load a saved ``DrQ`` (``algo="drq"``) or ``SAC`` (``"sac"``) model."""
-    from sb3_pointcloud.common import policies
+    from sb3_pointcloud.policy_aliases import register_policy_aliases
 
-    register = getattr(policies, "register_policy_aliases", None)
-    if register is not None:  # "PointCloudPolicy" on SAC / DrQ
-        register()
+    register_policy_aliases()  # "PointCloudPolicy" on SAC / DrQ
 
     if algo == "drq":
         from sb3_pointcloud.drq import DrQ

@@ -38,9 +38,9 @@ _PATCHED = "_sb3_pointcloud_patched"
 
 
 def _algos() -> dict[str, type]:
-    from sb3_pointcloud.common.policies import register_policy_aliases
     from sb3_pointcloud.drq import DrQ
     from sb3_pointcloud.envs import register_envs
+    from sb3_pointcloud.policy_aliases import register_policy_aliases
 
     # Both idempotent (``import sb3_pointcloud`` does them too)
     register_envs()
