@@ -215,6 +215,35 @@ def test_train_enjoy_record_video(zoo_dir: Path) -> None:
     assert list((zoo_dir / "videos").glob("*.mp4"))
 
 
+@pytest.mark.parametrize(
+    "algo,params",
+    [
+        ("ppo", ["n_envs:2", "n_steps:32", "batch_size:32", "n_epochs:1"]),
+        ("tqc", ["learning_starts:32", "batch_size:16"]),
+    ],
+)
+def test_shipped_ppo_and_tqc_files_train_reacher3d(tmp_path: Path, algo: str, params: list[str]) -> None:
+    """The literal ``python -m rl_zoo3.train --algo ppo|tqc --env sb3_pointcloud/Reacher3D-v0 --conf-file
+    zoo_hyperparams/<algo>.yml`` (stock RL Zoo algorithms, our alias and env), at a tiny budget."""
+    conf = Path(__file__).resolve().parents[1] / "zoo_hyperparams" / f"{algo}.yml"
+    args = [
+        "-m",
+        "rl_zoo3.train",
+        "--algo",
+        algo,
+        "--env",
+        "sb3_pointcloud/Reacher3D-v0",
+        "--conf-file",
+        str(conf),
+    ]
+    out = _run(
+        [*args, "-n", "64", "--eval-freq", "-1", "-f", "logs", "-params", *params], tmp_path, timeout=300
+    )
+    assert f"Saving to logs/{algo}/sb3_pointcloud-Reacher3D-v0_1" in out
+    model = tmp_path / f"logs/{algo}/sb3_pointcloud-Reacher3D-v0_1/sb3_pointcloud-Reacher3D-v0.zip"
+    assert model.is_file()
+
+
 def test_explicit_entry_without_hook(zoo_dir: Path) -> None:
     """``python -m sb3_pointcloud.zoo train`` registers by itself (hook disabled)."""
     out = _run(
