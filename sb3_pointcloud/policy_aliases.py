@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib.util
 
 from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_pointcloud.common.algo_policies import PointCloudActorCriticPolicy, PointCloudTD3Policy
@@ -22,9 +23,9 @@ from sb3_pointcloud.drq.policies import DrQPolicy
 ALIAS = "PointCloudPolicy"
 
 
-def point_cloud_policies() -> dict[type, type[BasePolicy]]:
+def point_cloud_policies() -> dict[type[BaseAlgorithm], type[BasePolicy]]:
     """The policy class the alias names, per algorithm class (sb3-contrib's when it is installed)."""
-    policies: dict[type, type[BasePolicy]] = {
+    policies: dict[type[BaseAlgorithm], type[BasePolicy]] = {
         SAC: PointCloudPolicy,
         DrQ: DrQPolicy,
         PPO: PointCloudActorCriticPolicy,
