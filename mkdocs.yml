@@ -27,6 +27,7 @@ nav:
   - RL Zoo and Optuna: zoo.md
   - Visualisation: visualization.md
   - Results: results.md
+  - Troubleshooting: troubleshooting.md
   - API reference: api.md
 
 validation:
