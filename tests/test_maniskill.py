@@ -384,3 +384,33 @@ def test_drq_pointnet_learns_200_steps_on_pickcube(pick_env):
     obs, _ = pick_env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (8,) and np.all(np.abs(action) <= 1)
+
+
+def test_batched_vec_env_kwargs_only_for_our_maniskill_ids_with_a_backend():
+    from sb3_pointcloud.envs.maniskill import batched_vec_env_kwargs
+
+    assert batched_vec_env_kwargs(PICK_ID, {"sim_backend": "physx_cuda", "frame": "base"}) == {
+        "task": "PickCube",
+        "sim_backend": "physx_cuda",
+        "frame": "base",
+    }
+    assert batched_vec_env_kwargs(PICK_ID, {"frame": "base"}) is None  # one env per process, as RL Zoo does
+    assert batched_vec_env_kwargs("Pendulum-v1", {"sim_backend": "physx_cuda"}) is None
+
+
+@pytest.mark.maniskill
+def test_rl_zoo_ppo_on_the_batched_vec_env(tmp_path):
+    """The literal RL Zoo command of zoo_hyperparams/maniskill_ppo.yml (GPU settings: 512 scenes in one
+    ManiSkillPointCloudVecEnv), with the CPU simulation's one scene: the batched code path, end to end."""
+    needs_maniskill()
+    conf = os.path.join(os.path.dirname(os.path.dirname(__file__)), "zoo_hyperparams", "maniskill_ppo.yml")
+    args = ["-m", "rl_zoo3.train", "--algo", "ppo", "--env", PICK_ID, "--conf-file", conf, "-f", "logs"]
+    args += ["--env-kwargs", "sim_backend:'physx_cpu'", "-n", "64", "--eval-freq", "-1"]
+    args += ["-params", "n_envs:1", "n_steps:32", "batch_size:32", "n_epochs:1"]
+    result = subprocess.run(
+        [sys.executable, *args], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
+    run = tmp_path / "logs" / "ppo" / "sb3_pointcloud-ManiSkill-PickCube-pointcloud-v0_1"
+    assert (run / "batched.monitor.csv").is_file()  # the batched VecEnv, not n_envs separate envs
+    assert (run / "sb3_pointcloud-ManiSkill-PickCube-pointcloud-v0.zip").is_file()

@@ -18,7 +18,10 @@ idempotent.
     them with the CLI ``--env-kwargs`` only, so a point-cloud agent would be evaluated on a state env),
     and ``--trial-id`` re-applies the structure parameters of the trial;
   * ``hyperparameters_optimization``: an RDB ``--storage`` URL becomes an RDB storage with heartbeat and
-    retry of stale trials (:mod:`sb3_pointcloud.zoo.storage`).
+    retry of stale trials (:mod:`sb3_pointcloud.zoo.storage`);
+  * ``create_envs``: a ``sb3_pointcloud/ManiSkill-*`` env whose ``env_kwargs`` name a ``sim_backend``
+    becomes one batched :class:`~sb3_pointcloud.envs.maniskill.ManiSkillPointCloudVecEnv` of ``n_envs``
+    scenes (GPU simulation, ``sim_backend: physx_cuda``) instead of ``n_envs`` separate env processes.
 """
 
 from __future__ import annotations
@@ -183,9 +186,30 @@ def _hyperparameters_optimization_wrapper(original: Callable) -> Callable:
     return hyperparameters_optimization
 
 
+def _create_envs_wrapper(original: Callable) -> Callable:
+    def create_envs(self: Any, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
+        from sb3_pointcloud.envs.maniskill import batched_vec_env_kwargs
+
+        env_kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
+        batched = batched_vec_env_kwargs(str(self.env_name.gym_id), env_kwargs)
+        if batched is None:
+            return original(self, n_envs, eval_env=eval_env, no_log=no_log)
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from sb3_pointcloud.envs.maniskill.vec_env import ManiSkillPointCloudVecEnv
+
+        seed = None if self.seed is None else self.seed + (10_000 if eval_env else 0)
+        venv = ManiSkillPointCloudVecEnv(num_envs=n_envs, seed=seed, **batched)
+        log_dir = None if eval_env or no_log else self.save_path
+        return VecMonitor(venv, filename=None if log_dir is None else f"{log_dir}/batched")
+
+    return create_envs
+
+
 def on_exp_manager_imported(exp_manager: types.ModuleType) -> None:
     """Wrap ``ExperimentManager`` methods (for our algorithms and envs only)."""
     manager_cls = exp_manager.ExperimentManager
+    _wrap_once(manager_cls, "create_envs", _create_envs_wrapper)
     _wrap_once(manager_cls, "objective", _objective_wrapper)
     _wrap_once(manager_cls, "_preprocess_hyperparams", _preprocess_hyperparams_wrapper)
     _wrap_once(manager_cls, "hyperparameters_optimization", _hyperparameters_optimization_wrapper)

@@ -16,6 +16,8 @@ See ``docs/maniskill.md``.
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 
 from sb3_pointcloud.envs.maniskill.assets import ManiSkillAssetError, check_assets, missing_assets
@@ -37,6 +39,21 @@ def make_unsupported(task: str, **kwargs):
     """Entry point of the ManiSkill2-only ids of the paper: raises :class:`UnsupportedTaskError`."""
     get_task(task)
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def batched_vec_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None) -> dict[str, Any] | None:
+    """``ManiSkillPointCloudVecEnv`` keyword arguments (``task`` included, ``num_envs`` / ``seed`` not) for
+    a registered ``sb3_pointcloud/ManiSkill-*`` id whose ``env_kwargs`` name a ``sim_backend``, else ``None``.
+
+    This is how RL Zoo (``sb3_pointcloud.zoo``) trains on ManiSkill's batched GPU simulation: a YAML entry
+    with ``env_kwargs: {sim_backend: physx_cuda}`` and ``n_envs: 512`` gives one VecEnv of 512 scenes.
+    """
+    if not env_kwargs or "sim_backend" not in env_kwargs:
+        return None
+    by_id = {task.registered_id: task for task in TASKS.values()}
+    if env_id not in by_id:
+        return None
+    return {"task": by_id[env_id].name, **env_kwargs}
 
 
 def register_maniskill_envs() -> list[str]:
@@ -84,6 +101,7 @@ __all__ = [
     "ManiSkillTask",
     "UnsupportedTaskError",
     "VulkanUnavailableError",
+    "batched_vec_env_kwargs",
     "check_assets",
     "ensure_vulkan_icd",
     "get_task",
