@@ -3,9 +3,11 @@
 Paper: "On the Efficacy of 3D Point Cloud Reinforcement Learning", https://arxiv.org/abs/2306.06799
 
 Defaults follow the paper (batch 256, K = M = 2) with 1024-point xyz+rgb clouds and 84x84x9 images
-(3 stacked RGB frames). The roofline is the FLOPs of one DrQ-PointNet step (counted with
-``torch.utils.flop_counter``, forward + backward) divided by the measured rate of a large square matmul on the
-same device; the ratio "step / roofline" says how far the step is from matmul-bound (goal: <= 2).
+(3 stacked RGB frames). DrQ-PointNet is timed in fp32 and with its encoder in bf16
+(``mixed_precision="bf16"``) in the same run. The roofline is the FLOPs of one DrQ-PointNet step (counted
+with ``torch.utils.flop_counter``, forward + backward) divided by the measured rate of a large square
+matmul on the same device, in the faster of fp32 and bf16; the ratio "step / roofline" says how far the
+step is from matmul-bound (goal: <= 2).
 The FLOPs are those of the plain algorithm (``PointNetExtractor(fused_pool=False)``: autograd through the
 per-point features of every point, then ``amax``); the default ``fused_pool`` backpropagates only through
 the points that win the max-pool and so executes fewer, and the ratio against those is printed too.
@@ -103,9 +105,9 @@ def step_flops(model: BaseAlgorithm, batch_size: int) -> int:
     return counter.get_total_flops()
 
 
-def matmul_rate(device: th.device, n: int = 2048, reps: int = 3) -> float:
-    """Measured float32 FLOP/s of an ``n x n`` matmul."""
-    a, b = th.randn(n, n, device=device), th.randn(n, n, device=device)
+def matmul_rate(device: th.device, n: int = 2048, reps: int = 3, dtype: th.dtype = th.float32) -> float:
+    """Measured FLOP/s of an ``n x n`` matmul in ``dtype``."""
+    a, b = th.randn(n, n, device=device, dtype=dtype), th.randn(n, n, device=device, dtype=dtype)
     a @ b
     sync(device)
     t = time.perf_counter()
@@ -149,27 +151,37 @@ def main() -> None:
     def cloud(rng):
         return synthetic_cloud(rng, args.points)
 
-    def drq_pointnet(fused: bool) -> DrQ:
-        kwargs = dict(features_extractor_kwargs=dict(fused_pool=fused))
+    def drq_pointnet(fused: bool, mixed_precision: str | None = None) -> DrQ:
+        kwargs = dict(features_extractor_kwargs=dict(fused_pool=fused), mixed_precision=mixed_precision)
         model = DrQ("PointCloudPolicy", _SpaceEnv(cloud_space), K=2, M=2, policy_kwargs=kwargs, **common)
         fill_buffer(model, buffer_size, cloud)
         return model
 
-    # Optimised PointNet (sparse max-pool gradient), and the plain reference for the FLOP count
+    # Optimised PointNet (sparse max-pool gradient) in fp32 and bf16, and the plain reference for the FLOPs
     pointnet = drq_pointnet(fused=True)
-    rate_before = matmul_rate(device)  # the machine may be shared: bracket the timing, keep the best rate
+    # the machine may be shared: bracket the timings, keep the best rates
+    rate_before = matmul_rate(device)
+    rate16_before = matmul_rate(device, dtype=th.bfloat16)
     t_pointnet = time_steps(pointnet, b, args.steps, args.warmup)
-    rate = max(rate_before, matmul_rate(device))
     executed_flops = step_flops(pointnet, b)
     del pointnet
+    pointnet16 = drq_pointnet(fused=True, mixed_precision="bf16")
+    t_pointnet16 = time_steps(pointnet16, b, args.steps, args.warmup)
+    del pointnet16
+    rate = max(rate_before, matmul_rate(device))
+    rate16 = max(rate16_before, matmul_rate(device, dtype=th.bfloat16))
     reference = drq_pointnet(fused=False)
     flops = step_flops(reference, b)  # the dense algorithm's FLOPs: what the roofline is measured against
     t_reference = (
         time_steps(reference, b, args.steps, args.warmup) if not args.skip_reference else float("nan")
     )
     del reference
-    roofline = flops / rate
+    fastest = max(rate, rate16)
+    roofline = flops / fastest
     rows.append(("DrQ-PointNet (K=M=2)", t_pointnet, f"executes {executed_flops / 1e9:.1f} GFLOP"))
+    rows.append(
+        ("DrQ-PointNet, bf16 encoder", t_pointnet16, f"{t_pointnet / t_pointnet16:.2f}x fp32's speed")
+    )
     rows.append(("DrQ-PointNet, unfused reference", t_reference, f"{flops / 1e9:.1f} GFLOP (dense)"))
 
     if not args.skip_sparse:
@@ -209,11 +221,13 @@ def main() -> None:
     print(f"{'model':<34}{'ms/step':>10}  notes")
     for name, t, note in rows:
         print(f"{name:<34}{t * 1e3:>10.1f}  {note}")
-    print(f"{'matmul rate':<34}{rate / 1e9:>10.1f}  GFLOP/s (2048^2 float32)")
-    print(f"{'PointNet roofline':<34}{roofline * 1e3:>10.1f}  ms = dense step FLOPs / matmul rate")
-    print(f"{'DrQ-PointNet step / roofline':<34}{t_pointnet / roofline:>10.2f}  (goal <= 2)")
-    executed = t_pointnet * rate / executed_flops
-    print(f"{'  same, executed FLOPs':<34}{executed:>10.2f}  (step / (executed FLOPs / matmul rate))")
+    print(f"{'matmul rate fp32':<34}{rate / 1e9:>10.1f}  GFLOP/s (2048^2)")
+    print(f"{'matmul rate bf16':<34}{rate16 / 1e9:>10.1f}  GFLOP/s (2048^2), {rate16 / rate:.1f}x fp32")
+    print(f"{'PointNet roofline':<34}{roofline * 1e3:>10.1f}  ms = dense step FLOPs / fastest matmul rate")
+    best = min(t_pointnet, t_pointnet16)
+    print(f"{'DrQ-PointNet step / roofline':<34}{best / roofline:>10.2f}  (fastest dtype; goal <= 2)")
+    executed = best * fastest / executed_flops
+    print(f"{'  same, executed FLOPs':<34}{executed:>10.2f}  (step / (executed FLOPs / fastest rate))")
 
 
 if __name__ == "__main__":

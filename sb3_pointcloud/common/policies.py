@@ -11,6 +11,7 @@ Paper: "On the Efficacy of 3D Point Cloud Reinforcement Learning", https://arxiv
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import torch as th
@@ -21,7 +22,11 @@ from stable_baselines3.sac.policies import Actor, SACPolicy
 from torch import nn
 
 from sb3_pointcloud.common.checks import check_finite_observation
-from sb3_pointcloud.common.torch_layers import default_extractor_class, get_extractor_class
+from sb3_pointcloud.common.torch_layers import (
+    check_mixed_precision,
+    default_extractor_class,
+    get_extractor_class,
+)
 
 #: Paper's actor log-std bounds (Appendix A), tighter than SB3's ``[-20, 2]``.
 LOG_STD_BOUNDS = (-10.0, 2.0)
@@ -94,6 +99,8 @@ class PointCloudPolicy(SACPolicy):
     Paper: https://arxiv.org/abs/2306.06799
 
     :param log_std_bounds: ``(min, max)`` of the actor's ``log_std`` (paper: ``(-10, 2)``).
+    :param mixed_precision: ``"bf16"``: the features extractor runs under bf16 autocast (fp32 master
+        weights, fp32 features, so the actor / critic heads, losses and targets stay fp32); ``None``: fp32.
     :param kwargs: the other parameters are those of :class:`~stable_baselines3.sac.policies.SACPolicy`.
     """
 
@@ -116,9 +123,22 @@ class PointCloudPolicy(SACPolicy):
         n_critics: int = 2,
         share_features_extractor: bool = False,
         log_std_bounds: tuple[float, float] = LOG_STD_BOUNDS,
+        mixed_precision: str | None = None,
     ):
         if features_extractor_class is None:
             features_extractor_class = self.default_extractor_class(observation_space)
+        features_extractor_class = get_extractor_class(features_extractor_class)
+        self.mixed_precision = check_mixed_precision(mixed_precision)
+        if mixed_precision is not None:
+            if "mixed_precision" not in inspect.signature(features_extractor_class).parameters:
+                raise ValueError(
+                    f"mixed_precision={mixed_precision!r} needs an extractor that supports it (PointNet, the "
+                    f"DrQ CNN, the Dict extractor), got {features_extractor_class.__name__}"
+                )
+            features_extractor_kwargs = {
+                **(features_extractor_kwargs or {}),
+                "mixed_precision": mixed_precision,
+            }
         # read by make_actor() during SACPolicy.__init__
         self.log_std_bounds = (float(log_std_bounds[0]), float(log_std_bounds[1]))
         super().__init__(
@@ -131,7 +151,7 @@ class PointCloudPolicy(SACPolicy):
             log_std_init=log_std_init,
             use_expln=use_expln,
             clip_mean=clip_mean,
-            features_extractor_class=get_extractor_class(features_extractor_class),
+            features_extractor_class=features_extractor_class,
             features_extractor_kwargs=features_extractor_kwargs,
             normalize_images=normalize_images,
             optimizer_class=optimizer_class,
@@ -148,7 +168,9 @@ class PointCloudPolicy(SACPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
-            log_std_bounds=self.log_std_bounds, share_features_extractor=self.share_features_extractor
+            log_std_bounds=self.log_std_bounds,
+            share_features_extractor=self.share_features_extractor,
+            mixed_precision=self.mixed_precision,
         )
         return data
 

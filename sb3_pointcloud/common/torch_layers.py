@@ -16,6 +16,7 @@ channel (xyz, rgb, segmentation, frame one-hot) is a per-point input feature.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -69,6 +70,29 @@ def mlp_ln(in_dim: int, dims: Sequence[int], last_activation: bool = False) -> n
     return nn.Sequential(*layers)
 
 
+#: ``mixed_precision`` names and the autocast dtype of each
+MIXED_PRECISION_DTYPES: dict[str, th.dtype] = {"bf16": th.bfloat16}
+
+
+def check_mixed_precision(mixed_precision: str | None) -> str | None:
+    """``None`` (fp32) or a key of :data:`MIXED_PRECISION_DTYPES`, else a ``ValueError``."""
+    if mixed_precision is not None and mixed_precision not in MIXED_PRECISION_DTYPES:
+        raise ValueError(
+            f"mixed_precision must be None (fp32) or one of {sorted(MIXED_PRECISION_DTYPES)}, "
+            f"got {mixed_precision!r}"
+        )
+    return mixed_precision
+
+
+def autocast(mixed_precision: str | None, device: th.device) -> contextlib.AbstractContextManager:
+    """``torch.autocast`` to the dtype of ``mixed_precision`` on ``device`` (CPU or CUDA), or a no-op: matmuls
+    and convolutions run in bf16 (the CPU's AMX / AVX512-BF16 units, a GPU's tensor cores) on fp32 master
+    weights, while autocast keeps reductions such as LayerNorm statistics in fp32."""
+    if mixed_precision is None:
+        return contextlib.nullcontext()
+    return th.autocast(device_type=device.type, dtype=MIXED_PRECISION_DTYPES[mixed_precision])
+
+
 #: On CPU, points per chunk of the chunked PointNet passes (a chunk's activations stay in cache).
 CPU_CHUNK_POINTS = 4096
 
@@ -98,6 +122,8 @@ class PointNetExtractor(BaseFeaturesExtractor):
     :param mlp_dims: widths of the shared per-point MLP.
     :param fused_pool: the fast pooling above; ``False`` runs the plain reference (per-point features with
         autograd, then ``amax``): same numbers, slower.
+    :param mixed_precision: ``"bf16"`` runs the encoder under bf16 autocast (fp32 weights, fp32 output
+        features, so the heads, losses and targets stay fp32); ``None``: fp32.
     """
 
     def __init__(
@@ -106,9 +132,11 @@ class PointNetExtractor(BaseFeaturesExtractor):
         features_dim: int = 50,
         mlp_dims: Sequence[int] = (64, 128, 256),
         fused_pool: bool = True,
+        mixed_precision: str | None = None,
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
+        self.mixed_precision = check_mixed_precision(mixed_precision)
         dims = list(mlp_dims)
         # all layers but the last (each followed by LayerNorm + ReLU), then the last one (no activation)
         self.point_mlp = mlp_ln(space.shape[1], dims[:-1], last_activation=True)
@@ -121,6 +149,11 @@ class PointNetExtractor(BaseFeaturesExtractor):
         return self.point_out(self.point_mlp(points))
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        with autocast(self.mixed_precision, observations.device):
+            features = self._pooled_features(observations)
+        return features.float()
+
+    def _pooled_features(self, observations: th.Tensor) -> th.Tensor:
         # max over points: permutation invariant and unchanged by repeated points
         if not self.fused_pool:
             pooled = self.point_features(observations).amax(dim=1)
@@ -170,6 +203,7 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     :param conv_dims: output channels of the sparse convolutions.
     :param backend: ``"torch"`` (pure PyTorch, CPU and CUDA) or ``"spconv"`` (CUDA, needs spconv).
     :param voxel_pool: ``"max"`` or ``"mean"`` (over distinct points) of the point features of a voxel.
+    :param mixed_precision: only ``None``: the sparse convolution's hand-written backward is fp32.
     """
 
     def __init__(
@@ -181,9 +215,15 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         conv_dims: Sequence[int] = (64, 128, 128),
         backend: str = "torch",
         voxel_pool: str = "max",
+        mixed_precision: str | None = None,
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
+        if check_mixed_precision(mixed_precision) is not None:
+            raise ValueError(
+                f"SparseConvExtractor runs in fp32 only (its sparse convolution has a hand-written fp32 "
+                f"backward), got mixed_precision={mixed_precision!r}; use PointNet for bf16"
+            )
         if backend not in ("torch", "spconv"):
             raise ValueError(f"backend must be 'torch' or 'spconv', got {backend!r}")
         if voxel_pool not in ("max", "mean"):
@@ -289,6 +329,7 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
     :param num_filters: channels of every conv layer.
     :param output_tanh: apply ``tanh`` after the LayerNorm, as DrQ's encoder does.
     :param normalized_image: the images are already floats in [0, 1] (skips the uint8 check).
+    :param mixed_precision: ``"bf16"``: convolutions and the head under bf16 autocast, fp32 output.
     """
 
     def __init__(
@@ -298,6 +339,7 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
         num_filters: int = 32,
         output_tanh: bool = True,
         normalized_image: bool = False,
+        mixed_precision: str | None = None,
     ):
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 3:
             raise ValueError(
@@ -310,6 +352,7 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
                 "(pass normalized_image=True for float images in [0, 1])"
             )
         super().__init__(observation_space, features_dim)
+        self.mixed_precision = check_mixed_precision(mixed_precision)
         c = observation_space.shape[0]
         self.convs = nn.Sequential(
             nn.Conv2d(c, num_filters, 3, stride=2),
@@ -331,7 +374,9 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
         self.head = nn.Sequential(*layers)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        return self.head(self.convs(observations))
+        with autocast(self.mixed_precision, observations.device):
+            features = self.head(self.convs(observations))
+        return features.float()
 
 
 EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {
@@ -392,6 +437,7 @@ class PointCloudDictExtractor(BaseFeaturesExtractor):
     :param features_dim: output features of the visual extractor.
     :param visual_extractor_kwargs: other keyword arguments of the visual extractor.
     :param key: the visual entry; default ``"points"`` or the first point-cloud / image entry.
+    :param mixed_precision: passed to the visual extractor (``"bf16"`` or ``None``).
     """
 
     def __init__(
@@ -401,6 +447,7 @@ class PointCloudDictExtractor(BaseFeaturesExtractor):
         features_dim: int = 50,
         visual_extractor_kwargs: dict[str, Any] | None = None,
         key: str | None = None,
+        mixed_precision: str | None = None,
     ):
         if not isinstance(observation_space, spaces.Dict):
             raise ValueError(f"PointCloudDictExtractor takes a Dict space, got {observation_space}")
@@ -409,9 +456,10 @@ class PointCloudDictExtractor(BaseFeaturesExtractor):
         cls = (
             default_visual_extractor(vis_space) if visual_extractor_class is None else visual_extractor_class
         )
-        visual = get_extractor_class(cls)(
-            vis_space, features_dim=features_dim, **(visual_extractor_kwargs or {})
-        )
+        visual_kwargs = dict(visual_extractor_kwargs or {})
+        if mixed_precision is not None:
+            visual_kwargs["mixed_precision"] = mixed_precision
+        visual = get_extractor_class(cls)(vis_space, features_dim=features_dim, **visual_kwargs)
         self.other_keys = [k for k in observation_space.spaces if k != self.key]
         state_dim = sum(get_flattened_obs_dim(observation_space[k]) for k in self.other_keys)
         super().__init__(observation_space, visual.features_dim + state_dim)

@@ -61,6 +61,7 @@ class DrQPolicy(PointCloudPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         log_std_bounds: tuple[float, float] = LOG_STD_BOUNDS,
+        mixed_precision: str | None = None,
     ):
         super().__init__(
             observation_space,
@@ -82,6 +83,7 @@ class DrQPolicy(PointCloudPolicy):
             # which is what DrQ wants; the actor then borrows that extractor, detached.
             share_features_extractor=False,
             log_std_bounds=log_std_bounds,
+            mixed_precision=mixed_precision,
         )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

@@ -208,6 +208,13 @@ DRQ_SPARSECONV_ROTATE = reacher3d_agent(
 ROBUSTNESS_SHIFTS: dict[str, Any] = dict(
     point_shifts=[0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 4.0], pixel_shifts=[0, 1, 2, 4, 8], n_observations=256
 )
+#: DrQ PointNet with its encoder in bf16 (mixed precision), for the learning-parity check
+DRQ_POINTNET_BF16 = reacher3d_agent(
+    "DrQ PointNet bf16",
+    "pointcloud",
+    augment=True,
+    overrides=dict(policy_kwargs=dict(mixed_precision="bf16")),
+)
 #: The paper's further point augmentations on PointNet (Sec. 4.3, Fig. moreaugs): each one alone
 MORE_AUGMENTATION_AGENTS = [
     reacher3d_agent(f"DrQ PointNet {name}", "pointcloud", augment=True, overrides={"augmentations": name})
@@ -350,6 +357,15 @@ def _experiments() -> dict[str, ExperimentConfig]:
                 DRQ_SPARSECONV,
                 DRQ_SPARSECONV_ROTATE,
             ],
+            timesteps=REACHER3D_TIMESTEPS,
+            extra=reference,
+            **reacher,  # type: ignore[arg-type]
+        ),
+        ExperimentConfig(
+            name="mixed-precision",
+            description="Learning parity of bf16 mixed precision: DrQ PointNet with its encoder in bf16 vs "
+            "fp32 (not in the paper).",
+            agents=[DRQ_POINTNET, DRQ_POINTNET_BF16],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,
             **reacher,  # type: ignore[arg-type]

@@ -1,0 +1,91 @@
+"""bf16 mixed precision of the encoders: fp32 master weights and outputs, close to fp32, clear errors."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from envs import TINY, RandomImageEnv, make_env
+from gymnasium import spaces
+from stable_baselines3 import SAC
+
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor
+from sb3_pointcloud.drq import DrQ
+from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
+
+SPACE = PointCloudBox(PointCloudLayout(("x", "y", "z", "r", "g", "b"), 64), low=-2, high=2)
+
+
+def cloud(b: int = 4) -> th.Tensor:
+    return th.rand(b, 64, 6, generator=th.Generator().manual_seed(0)) * 2 - 1
+
+
+@pytest.mark.parametrize("fused_pool", [True, False])
+def test_pointnet_bf16_is_close_to_fp32_with_fp32_weights_and_outputs(fused_pool):
+    th.manual_seed(0)
+    fp32 = PointNetExtractor(SPACE, fused_pool=fused_pool)
+    bf16 = PointNetExtractor(SPACE, fused_pool=fused_pool, mixed_precision="bf16")
+    bf16.load_state_dict(fp32.state_dict())
+    x = cloud()
+    out32, out16 = fp32(x), bf16(x)
+    assert out16.dtype == th.float32 and all(p.dtype == th.float32 for p in bf16.parameters())
+    assert not th.equal(out32, out16)  # it did run in bf16
+    th.testing.assert_close(out16, out32, atol=0.1, rtol=0.05)  # LayerNorm'd features: O(1) values
+    out16.sum().backward()
+    assert all(p.grad is not None and p.grad.dtype == th.float32 for p in bf16.parameters())
+
+
+def test_fused_pool_matches_reference_in_bf16_too():
+    th.manual_seed(1)
+    fused = PointNetExtractor(SPACE, mixed_precision="bf16")
+    reference = PointNetExtractor(SPACE, fused_pool=False, mixed_precision="bf16")
+    reference.load_state_dict(fused.state_dict())
+    x = cloud()
+    th.testing.assert_close(fused(x), reference(x), atol=0.05, rtol=0.05)
+    with th.no_grad():
+        th.testing.assert_close(fused(x), reference(x), atol=0.05, rtol=0.05)
+
+
+def test_cnn_bf16_and_drq_on_images():
+    image = spaces.Box(0, 255, (3, 40, 40), np.uint8)
+    out = DrQCNNExtractor(image, mixed_precision="bf16")(th.rand(2, 3, 40, 40))
+    assert out.dtype == th.float32 and out.shape == (2, 50)
+    model = DrQ(
+        "CnnPolicy", RandomImageEnv(), policy_kwargs=dict(net_arch=[16], mixed_precision="bf16"), **TINY
+    )
+    model.learn(total_timesteps=24)
+
+
+@pytest.mark.parametrize("algo", [SAC, DrQ])
+@pytest.mark.parametrize("kind", ["box", "dict"])
+def test_policies_learn_and_reload_in_bf16(algo, kind, tmp_path):
+    model = algo(
+        "PointCloudPolicy", make_env(kind), policy_kwargs=dict(net_arch=[16], mixed_precision="bf16"), **TINY
+    )
+    encoder = model.actor.features_extractor
+    visual = getattr(encoder, "visual", encoder)
+    assert visual.mixed_precision == "bf16"
+    model.learn(total_timesteps=32)
+    model.save(tmp_path / "m.zip")
+    loaded = algo.load(tmp_path / "m.zip", device="cpu")
+    assert (
+        getattr(loaded.actor.features_extractor, "visual", loaded.actor.features_extractor).mixed_precision
+        == "bf16"
+    )
+    obs = model.observation_space.sample()
+    assert (model.predict(obs, deterministic=True)[0] == loaded.predict(obs, deterministic=True)[0]).all()
+
+
+def test_unsupported_mixed_precision_is_refused():
+    with pytest.raises(ValueError, match="mixed_precision must be"):
+        PointNetExtractor(SPACE, mixed_precision="fp8")
+    with pytest.raises(ValueError, match="fp32 only"):
+        SAC(
+            "PointCloudPolicy",
+            make_env("box"),
+            policy_kwargs=dict(features_extractor_class="sparseconv", mixed_precision="bf16"),
+            **TINY,
+        )
+    with pytest.raises(ValueError, match="needs an extractor that supports it"):
+        DrQ("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(mixed_precision="bf16"), **TINY)
