@@ -106,7 +106,8 @@ def test_gradient_routing():
 
     policy.zero_grad(set_to_none=True)
     obs_copies = model.augment_copies(data.observations, model.n_estimate_copies)
-    critic_loss = model.critic_loss(obs_copies, data.actions, target)
+    critic_loss, critic_features = model.critic_loss(obs_copies, data.actions, target)
+    assert critic_features.shape == (2 * 8, model.policy.encoder.features_dim)
     critic_loss.backward()
     g = grads(policy.critic)
     assert all(v for n, v in g.items() if n.startswith("features_extractor."))
@@ -158,7 +159,7 @@ def test_critic_loss_is_mean_over_m_augmentations():
     data = model.replay_buffer.sample(8)
     target = th.randn(8, 1)
     aug = model.augment_copies(data.observations, 3)
-    loss = model.critic_loss(aug, data.actions, target)
+    loss, _ = model.critic_loss(aug, data.actions, target)
     per_copy = []
     for m in range(3):
         qs = model.policy.q_values(model.policy.encode(aug[m * 8 : (m + 1) * 8]), data.actions)
@@ -205,6 +206,29 @@ def test_actor_step_re_encodes_after_the_critic_step(monkeypatch):
     with th.no_grad():
         expected = model.policy.critic.extract_features(data.observations, encoder)
     th.testing.assert_close(seen["features"], expected)
+
+
+def test_actor_on_critic_features_uses_the_pre_update_features(monkeypatch):
+    model = filled(make_model(augmentations=None, actor_on_critic_features=True))
+    model._n_updates = 0
+    seen = {}
+    original_loss, original_actor_loss = model.critic_loss, model.actor_loss
+
+    def critic_spy(obs, actions, target):
+        loss, features = original_loss(obs, actions, target)
+        seen["critic"] = features.detach().clone()
+        return loss, features
+
+    def actor_spy(features, ent_coef):
+        seen["actor"] = features
+        return original_actor_loss(features, ent_coef)
+
+    monkeypatch.setattr(model, "critic_loss", critic_spy)
+    monkeypatch.setattr(model, "actor_loss", actor_spy)
+    monkeypatch.setattr(model, "actor_features", lambda obs: pytest.fail("re-encoded"))
+    model.train(gradient_steps=1, batch_size=8)
+    th.testing.assert_close(seen["actor"], seen["critic"][:8])
+    assert not seen["actor"].requires_grad
 
 
 @pytest.mark.parametrize("value", [2.0, 3])

@@ -86,6 +86,9 @@ class DrQ(SAC):
     :param K: augmented copies of the next observation averaged in the target.
     :param M: augmented copies of the observation in the critic loss.
     :param alpha_betas: Adam betas of the temperature optimizer (DrQ's ``(0.5, 0.999)``).
+    :param actor_on_critic_features: feed the actor and temperature losses the (detached) features that
+        the critic step computed, before its update, instead of re-encoding after it (``False``: DrQ's and
+        the paper's code). Saves one encoder pass; see ``docs/results.md`` for its effect on SparseConv.
     :param replay_buffer_class: ``None``: :class:`~sb3_pointcloud.common.buffers.PointCloudReplayBuffer` for
         point-cloud observations (Box or Dict with ``"points"``), else SB3's default.
     :param kwargs: see :class:`stable_baselines3.SAC` for the other parameters.
@@ -127,6 +130,7 @@ class DrQ(SAC):
         K: int = 2,
         M: int = 2,
         alpha_betas: tuple[float, float] = (0.5, 0.999),
+        actor_on_critic_features: bool = False,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
@@ -143,6 +147,7 @@ class DrQ(SAC):
         self.actor_update_interval = as_whole_number(actor_update_interval, "actor_update_interval")
         self.augmentations = augmentations
         self.alpha_betas = (float(alpha_betas[0]), float(alpha_betas[1]))
+        self.actor_on_critic_features = actor_on_critic_features
         super().__init__(
             policy,
             env,
@@ -243,15 +248,19 @@ class DrQ(SAC):
         )
         return targets.reshape(k, b, 1).mean(dim=0)
 
-    def critic_loss(self, obs_copies: PyTorchObs, actions: th.Tensor, target_q: th.Tensor) -> th.Tensor:
+    def critic_loss(
+        self, obs_copies: PyTorchObs, actions: th.Tensor, target_q: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
         """DrQ eq. 4: SAC's critic loss averaged over the M augmented copies ``obs_copies`` (``M * B`` rows,
-        from :meth:`augment_copies`) of the observations; its gradient trains the encoder."""
+        from :meth:`augment_copies`) of the observations; its gradient trains the encoder. Also returns the
+        features ``(M * B, features_dim)``."""
         m = self.n_estimate_copies
-        current_q = self.policy.q_values(self.policy.encode(obs_copies), actions.repeat(m, 1))
+        features = self.policy.encode(obs_copies)
+        current_q = self.policy.q_values(features, actions.repeat(m, 1))
         target_q = target_q.repeat(m, 1)
         loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
         assert isinstance(loss, th.Tensor)
-        return loss
+        return loss, features
 
     def actor_features(self, obs: PyTorchObs) -> th.Tensor:
         """Detached features for the actor and temperature losses, from the current encoder."""
@@ -301,16 +310,19 @@ class DrQ(SAC):
                 data.next_observations, data.rewards, data.dones, discounts, ent_coef
             )
             obs_copies = self.augment_copies(data.observations, self.n_estimate_copies)
-            critic_loss = self.critic_loss(obs_copies, data.actions, target_q)
+            critic_loss, critic_features = self.critic_loss(obs_copies, data.actions, target_q)
             critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
 
             # Actor and temperature (DrQ's update_actor_and_alpha): the first augmented copy, re-encoded
-            # by the encoder just updated, detached
+            # by the encoder just updated, detached (or the critic step's features of it)
             if step % self.actor_update_interval == 0:
-                features = self.actor_features(first_rows(obs_copies, batch_size))
+                if self.actor_on_critic_features:
+                    features = critic_features[:batch_size].detach()
+                else:
+                    features = self.actor_features(first_rows(obs_copies, batch_size))
                 actor_loss, log_prob = self.actor_loss(features, ent_coef)
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
