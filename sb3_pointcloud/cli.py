@@ -33,7 +33,7 @@ COMMANDS: dict[str, Command] = {
         "train the main job (DrQ-PointNet on Reacher3D) and plot its result",
         "the main job: train DrQ with a PointNet encoder on the Reacher3D bandit from 128-point clouds, save "
         "the model, a PNG learning curve and TensorBoard logs, and print the distance to the target next to "
-        "a random policy's (~5 min on 2 CPU cores at the default 2000 steps)",
+        "a random policy's (about 3.5 min on 2 CPU cores at the default 2000 steps)",
         "sb3-pointcloud train --timesteps 2000 --output outputs/main",
         "python -m sb3_pointcloud.main",
     ),

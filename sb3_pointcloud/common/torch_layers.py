@@ -25,6 +25,7 @@ from gymnasium import spaces
 from stable_baselines3.common.preprocessing import get_flattened_obs_dim, is_image_space
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 from torch import nn
+from torch.nn import functional as F
 
 from sb3_pointcloud.common import sparse_conv as sc
 
@@ -166,20 +167,69 @@ class PointNetExtractor(BaseFeaturesExtractor):
             pooled = th.einsum("bci,ci->bc", h, self.point_out.weight) + self.point_out.bias
         else:  # inference (targets, acting): chunk by chunk, without indices
             chunks = observations.split(_chunk_samples(observations), dim=0)
-            pooled = th.cat([self._chunk_features(c).amax(dim=1) for c in chunks]) + self.point_out.bias
+            low_precision = self._low_precision()
+            pooled = th.cat([self._chunk_features(c, low_precision).amax(dim=1) for c in chunks])
+            pooled = pooled + self.point_out.bias
         return self.head(pooled)
 
-    def _chunk_features(self, points: th.Tensor) -> th.Tensor:
+    def _chunk_features(self, points: th.Tensor, low_precision: LowPrecisionMLP | None = None) -> th.Tensor:
         """``h W^T`` of the last layer without its bias (it does not move the max), ``(B, N, C_out)``."""
         b, n, _ = points.shape
+        if low_precision is not None:
+            return low_precision(points).reshape(b, n, -1)
         h = self.point_mlp(points)
         return (h.reshape(b * n, -1) @ self.point_out.weight.t()).reshape(b, n, -1)
+
+    def _low_precision(self) -> LowPrecisionMLP | None:
+        """The point MLP in bf16 end to end, for passes without autograd (``None``: fp32, or autograd)."""
+        if self.mixed_precision is None or th.is_grad_enabled():
+            return None
+        return LowPrecisionMLP(
+            self.point_mlp, self.point_out.weight, MIXED_PRECISION_DTYPES[self.mixed_precision]
+        )
 
     @th.no_grad()
     def argmax_points(self, observations: th.Tensor) -> th.Tensor:
         """Index of the point that wins the max-pool, per sample and output channel, ``(B, C_out)``."""
         chunks = observations.split(_chunk_samples(observations), dim=0)
-        return th.cat([self._chunk_features(c).max(dim=1).indices for c in chunks])
+        low_precision = self._low_precision()
+        return th.cat([self._chunk_features(c, low_precision).max(dim=1).indices for c in chunks])
+
+
+class LowPrecisionMLP:
+    """A ``mlp_ln`` stack and a last weight run with every activation in a low-precision dtype, LayerNorm
+    included (autocast would run LayerNorm in fp32 and convert each activation twice; on CPU, LayerNorm's
+    memory traffic is then the largest cost of a bf16 PointNet pass). Weights are converted once per pass.
+    No autograd: for the argmax / inference passes of :class:`PointNetExtractor`.
+    """
+
+    def __init__(self, mlp: nn.Sequential, out_weight: th.Tensor, dtype: th.dtype):
+        self.dtype = dtype
+        self.layers: list[tuple[str, tuple[Any, ...]]] = []
+        for module in mlp:
+            if isinstance(module, nn.Linear):
+                bias = None if module.bias is None else module.bias.to(dtype)
+                self.layers.append(("linear", (module.weight.to(dtype), bias)))
+            elif isinstance(module, nn.LayerNorm):
+                weight = None if module.weight is None else module.weight.to(dtype)
+                bias = None if module.bias is None else module.bias.to(dtype)
+                self.layers.append(("norm", (module.normalized_shape, weight, bias, module.eps)))
+            else:
+                self.layers.append(("relu", ()))
+        self.out_weight_t = out_weight.to(dtype).t()
+
+    def __call__(self, points: th.Tensor) -> th.Tensor:
+        """``(..., C_in)`` points -> ``(prod(...), C_out)`` pre-bias features, in ``dtype``."""
+        with th.autocast(device_type=points.device.type, enabled=False):
+            h = points.reshape(-1, points.shape[-1]).to(self.dtype)
+            for kind, args in self.layers:
+                if kind == "linear":
+                    h = F.linear(h, *args)
+                elif kind == "norm":
+                    h = F.layer_norm(h, *args)
+                else:
+                    h = h.relu_()
+            return h @ self.out_weight_t
 
 
 class SparseConvExtractor(BaseFeaturesExtractor):
