@@ -41,4 +41,10 @@ DEVICE=${GPU_CHECK_DEVICE:-cuda}
   # shellcheck disable=SC2086
   python3 benchmarks/train_step.py --device "$DEVICE" ${GPU_CHECK_ARGS:---steps 5 --warmup 2 --skip-reference} 2>&1 \
     || echo "BENCHMARK FAILED"
+  if python3 -c "import mani_skill" 2>/dev/null; then
+    echo "== PPO on the batched ManiSkill3 VecEnv (256 scenes)"
+    python3 benchmarks/maniskill_ppo.py --num-envs 256 2>&1 || echo "MANISKILL PPO FAILED"
+  else
+    echo "== mani-skill not installed there (its wheels are not carried): no ManiSkill PPO steps/s"
+  fi
 } 2>&1 | tee "$OUT/gpu_check.log"
