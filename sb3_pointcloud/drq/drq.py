@@ -191,9 +191,8 @@ class DrQ(SAC):
                 f"DrQ needs a DrQPolicy (DrQ's gradient routing), got {type(self.policy).__name__}"
             )
         self.augment = make_augmentation(self.augmentations, self.observation_space).to(self.device)
-        if (
-            self.ent_coef_optimizer is not None and self.log_ent_coef is not None
-        ):  # DrQ's temperature optimizer
+        # DrQ's temperature optimizer (its betas), in place of SB3's
+        if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
             self.ent_coef_optimizer = th.optim.Adam(
                 [self.log_ent_coef], lr=self.lr_schedule(1), betas=self.alpha_betas
             )

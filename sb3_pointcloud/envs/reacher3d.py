@@ -215,7 +215,11 @@ def make_reacher3d(
     check_obs_mode(obs_mode)
     check_num_points(num_points, obs_mode)
     env = Reacher3DEnv(obs_mode="state" if obs_mode == "pointcloud" else obs_mode, **kwargs)
-    processor = reacher3d_processor(num_points or NUM_POINTS) if obs_mode == "pointcloud" else None
+    processor = (
+        reacher3d_processor(NUM_POINTS if num_points is None else num_points)
+        if obs_mode == "pointcloud"
+        else None
+    )
     return wrap_observation(env, obs_mode, processor, frame_stack, include_state)
 
 
