@@ -40,9 +40,13 @@ ALGOS = {
 NET = dict(net_arch=[16])
 
 
+#: (algorithm, space kind) pairs that must work: sb3-contrib's CrossQ takes Box observations only (its
+#: refusal of Dict spaces is tested on its own)
+SUPPORTED = [(name, kind) for name in ALGOS for kind in ("box", "dict") if (name, kind) != ("CrossQ", "dict")]
+EXTRACTORS = {"box": PointNetExtractor, "dict": PointCloudDictExtractor, "image": DrQCNNExtractor}
+
+
 def make(name: str, kind: str, **policy_kwargs):
-    if name == "CrossQ" and kind == "dict":
-        pytest.skip("sb3-contrib's CrossQ takes Box observations only (refusal tested)")
     algo, settings, _ = ALGOS[name]
     return algo(
         "PointCloudPolicy", make_env(kind), policy_kwargs={**NET, **policy_kwargs}, seed=0, **settings
@@ -63,22 +67,14 @@ def test_every_algorithm_has_the_alias():
     policies = point_cloud_policies()
     for algo, _, policy in ALGOS.values():
         assert algo.policy_aliases["PointCloudPolicy"] is policy is policies[algo]
-    assert (
-        TD3.policy_aliases is not DDPG.policy_aliases
-        or DDPG.policy_aliases["PointCloudPolicy"] is PointCloudTD3Policy
-    )
+    assert "policy_aliases" in vars(DDPG)  # its own dict: registering on DDPG does not write into TD3's
     assert "PointCloudPolicy" in SAC.policy_aliases and "MlpPolicy" in PPO.policy_aliases  # stock ones kept
 
 
-@pytest.mark.parametrize("name", list(ALGOS))
-@pytest.mark.parametrize(
-    "kind,expected",
-    [("box", PointNetExtractor), ("dict", PointCloudDictExtractor), ("image", DrQCNNExtractor)],
-)
-def test_default_extractor_per_space(name, kind, expected):
-    if kind == "image" and name != "PPO":
-        pytest.skip("images: one algorithm is enough (the choice is the same mixin)")
-    assert isinstance(extractor_of(make(name, kind)), expected)
+# images: one algorithm is enough (every class resolves the extractor through the same mixin)
+@pytest.mark.parametrize("name,kind", [*SUPPORTED, ("PPO", "image")])
+def test_default_extractor_per_space(name, kind):
+    assert isinstance(extractor_of(make(name, kind)), EXTRACTORS[kind])
 
 
 def test_extractor_by_name():
@@ -91,8 +87,7 @@ def test_extractor_by_name():
     assert isinstance(extractor_of(model), SparseConvExtractor)
 
 
-@pytest.mark.parametrize("name", list(ALGOS))
-@pytest.mark.parametrize("kind", ["box", "dict"])
+@pytest.mark.parametrize("name,kind", SUPPORTED)
 def test_learns_a_tiny_budget(name, kind):
     model = make(name, kind)
     before = {k: v.clone() for k, v in model.policy.state_dict().items()}
