@@ -14,7 +14,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from sb3_pointcloud.envs import DMC_TASKS, dmc_env_id, env_ids, register_envs
+from sb3_pointcloud.envs import DMC_FRAME_STACK, DMC_TASKS, dmc_env_id, env_ids, register_envs
 from sb3_pointcloud.envs.obs_modes import OBS_MODES, ChannelFrameStack, depth_to_uint8
 from sb3_pointcloud.pointcloud import PointCloudBox
 
@@ -67,12 +67,15 @@ def test_every_env_and_mode(env_id, obs_mode):
         assert space.contains(obs), (env_id, obs_mode)
         obs, reward, _terminated, truncated, info = env.step(env.action_space.sample())
         assert np.isfinite(reward) and not truncated
+    k = 1 if env_id == REACHER_ID else DMC_FRAME_STACK  # the DMC ids stack the paper's 3 frames by default
     if obs_mode in ("rgb", "rgbd"):
-        assert space.shape == (84, 84, 3 if obs_mode == "rgb" else 4) and space.dtype == np.uint8
+        assert space.shape == (84, 84, k * (3 if obs_mode == "rgb" else 4)) and space.dtype == np.uint8
         assert is_image_space(space)
     elif obs_mode == "pointcloud":
         assert isinstance(space, PointCloudBox) and space.dtype == np.float32
-        assert space.layout.channel_names == ("x", "y", "z", "r", "g", "b")
+        assert space.layout.frame_stack == k
+        frame_ids = tuple(f"frame{i}" for i in range(k)) if k > 1 else ()
+        assert space.layout.channel_names == ("x", "y", "z", "r", "g", "b", *frame_ids)
         assert not info["point_cloud"]["empty"]
     else:
         assert len(space.shape) == 1 and space.dtype == np.float32
@@ -101,8 +104,21 @@ def test_registration_is_idempotent_and_complete():
         assert env_id in gym.registry
     assert len(ENV_IDS) == 1 + len(DMC_TASKS) and set(DMC_TASKS) == set(PLANET_TASKS)
     env = gym.make("sb3_pointcloud/dmc-walker-walk-rgb-v0")
-    assert env.observation_space.shape == (84, 84, 3)
+    assert env.observation_space.shape == (84, 84, 3 * DMC_FRAME_STACK)
     env.close()
+
+
+@pytest.mark.parametrize(("obs_mode", "single_frame_shape"), [("state", (5,)), ("rgb", (84, 84, 3))])
+def test_dmc_stacks_three_frames_by_default_and_one_on_request(obs_mode, single_frame_shape):
+    """The paper's code and DrQ stack 3 frames in every DMC experiment; frame_stack=1 still gives one."""
+    assert DMC_FRAME_STACK == 3
+    stacked = gym.make("sb3_pointcloud/dmc-cartpole-swingup-v0", obs_mode=obs_mode)
+    single = gym.make("sb3_pointcloud/dmc-cartpole-swingup-v0", obs_mode=obs_mode, frame_stack=1)
+    *rest, last = single_frame_shape
+    assert single.observation_space.shape == single_frame_shape
+    assert stacked.observation_space.shape == (*rest, 3 * last)
+    stacked.close()
+    single.close()
 
 
 def test_frame_stack_and_render():
@@ -239,9 +255,10 @@ def test_vec_envs():
         venv = vec_cls([make, make], **kwargs)
         venv.seed(0)
         obs = venv.reset()
-        assert obs.shape == (2, 256 + 85, 6) and not np.array_equal(obs[0], obs[1])
+        stacked = (2, DMC_FRAME_STACK * (256 + 85), 6 + DMC_FRAME_STACK)  # 3 frames by default
+        assert obs.shape == stacked and not np.array_equal(obs[0], obs[1])
         obs, rewards, _dones, _ = venv.step(np.zeros((2, 6), dtype=np.float32))
-        assert obs.shape == (2, 256 + 85, 6) and rewards.shape == (2,)
+        assert obs.shape == stacked and rewards.shape == (2,)
         venv.close()
 
 

@@ -215,6 +215,7 @@ def test_downsampling_env_split():
     agent = EXPERIMENTS["downsampling"].agents[0]
     env = make_env(agent.env_id, agent.env_kwargs)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (512, 6) and env.observation_space.shape == (512, 6)
+    # 512 points per frame, the paper's 3 frames (one-hot ids appended)
+    assert obs.shape == (3 * 512, 6 + 3) and env.observation_space.shape == (3 * 512, 6 + 3)
     assert env.get_wrapper_attr("processor").sampler.targets == {"agent": 128, "ground": 384}
     env.close()

@@ -45,28 +45,34 @@ sb3_pointcloud/Reacher3D-v0: &reacher3d
   policy_kwargs: "dict(features_extractor_class='pointnet', features_extractor_kwargs=dict(features_dim=128, mlp_dims=[32, 64, 128]), net_arch=[1024, 1024], log_std_bounds=(-10.0, 2.0))"
 sb3_pointcloud/Reacher3D-pointcloud-v0: *reacher3d
 
+dmc-task: &dmc_task  # (anchor only) the DMC tasks: 3 stacked frames
+  <<: *dmc
+  env_kwargs:
+    obs_mode: pointcloud
+    frame_stack: 3
+
 # PlaNet benchmark (DMC, camera 0, 84x84 back-projected; agent points per task are the env default)
 sb3_pointcloud/dmc-cartpole-swingup-v0: &cartpole
-  <<: *dmc
+  <<: *dmc_task
   n_timesteps: !!float 62500  # action repeat 8
 sb3_pointcloud/dmc-cartpole-swingup-pointcloud-v0: *cartpole
 sb3_pointcloud/dmc-reacher-easy-v0: &reacher
-  <<: *dmc
+  <<: *dmc_task
   n_timesteps: !!float 125000  # action repeat 4
 sb3_pointcloud/dmc-reacher-easy-pointcloud-v0: *reacher
 sb3_pointcloud/dmc-cheetah-run-v0: &cheetah
-  <<: *dmc
+  <<: *dmc_task
   n_timesteps: !!float 125000  # action repeat 4
 sb3_pointcloud/dmc-cheetah-run-pointcloud-v0: *cheetah
 sb3_pointcloud/dmc-finger-spin-v0: &finger
-  <<: *dmc
+  <<: *dmc_task
   n_timesteps: !!float 250000  # action repeat 2
 sb3_pointcloud/dmc-finger-spin-pointcloud-v0: *finger
 sb3_pointcloud/dmc-ball_in_cup-catch-v0: &ball_in_cup
-  <<: *dmc
+  <<: *dmc_task
   n_timesteps: !!float 125000  # action repeat 4
 sb3_pointcloud/dmc-ball_in_cup-catch-pointcloud-v0: *ball_in_cup
 sb3_pointcloud/dmc-walker-walk-v0: &walker
-  <<: *dmc
+  <<: *dmc_task
   n_timesteps: !!float 250000  # action repeat 2
 sb3_pointcloud/dmc-walker-walk-pointcloud-v0: *walker

@@ -30,6 +30,7 @@ sb3_pointcloud/Reacher3D-pointcloud-v0: *reacher3d
 sb3_pointcloud/dmc-cartpole-swingup-v0: &cartpole
   env_kwargs:
     obs_mode: pointcloud
+    frame_stack: 3  # the paper's (and DrQ's) stack for DMC, also the env default
   n_envs: 4
   n_timesteps: !!float 62500
   policy: PointCloudPolicy

@@ -54,22 +54,38 @@ sb3_pointcloud/Reacher3D-rgbd-v0:
   env_kwargs:
     obs_mode: rgbd
 
+dmc-task: &dmc_task  # (anchor only) the DMC tasks: 3 stacked frames
+  <<: *dmc
+  env_kwargs:
+    obs_mode: pointcloud
+    frame_stack: 3
+dmc-task-rgb: &dmc_task_rgb  # (anchor only) the DMC tasks: 3 stacked frames
+  <<: *dmc_rgb
+  env_kwargs:
+    obs_mode: rgb
+    frame_stack: 3
+dmc-task-rgbd: &dmc_task_rgbd  # (anchor only) the DMC tasks: 3 stacked frames
+  <<: *dmc_rgb
+  env_kwargs:
+    obs_mode: rgbd
+    frame_stack: 3
+
 # PlaNet benchmark (n_timesteps: 500k env steps / action repeat)
-sb3_pointcloud/dmc-cartpole-swingup-v0: {<<: *dmc, n_timesteps: !!float 62500}
-sb3_pointcloud/dmc-cartpole-swingup-rgb-v0: {<<: *dmc_rgb, n_timesteps: !!float 62500}
-sb3_pointcloud/dmc-cartpole-swingup-rgbd-v0: {<<: *dmc_rgbd, n_timesteps: !!float 62500}
-sb3_pointcloud/dmc-reacher-easy-v0: {<<: *dmc, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-reacher-easy-rgb-v0: {<<: *dmc_rgb, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-reacher-easy-rgbd-v0: {<<: *dmc_rgbd, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-cheetah-run-v0: {<<: *dmc, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-cheetah-run-rgb-v0: {<<: *dmc_rgb, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-cheetah-run-rgbd-v0: {<<: *dmc_rgbd, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-finger-spin-v0: {<<: *dmc, n_timesteps: !!float 250000}
-sb3_pointcloud/dmc-finger-spin-rgb-v0: {<<: *dmc_rgb, n_timesteps: !!float 250000}
-sb3_pointcloud/dmc-finger-spin-rgbd-v0: {<<: *dmc_rgbd, n_timesteps: !!float 250000}
-sb3_pointcloud/dmc-ball_in_cup-catch-v0: {<<: *dmc, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-ball_in_cup-catch-rgb-v0: {<<: *dmc_rgb, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-ball_in_cup-catch-rgbd-v0: {<<: *dmc_rgbd, n_timesteps: !!float 125000}
-sb3_pointcloud/dmc-walker-walk-v0: {<<: *dmc, n_timesteps: !!float 250000}
-sb3_pointcloud/dmc-walker-walk-rgb-v0: {<<: *dmc_rgb, n_timesteps: !!float 250000}
-sb3_pointcloud/dmc-walker-walk-rgbd-v0: {<<: *dmc_rgbd, n_timesteps: !!float 250000}
+sb3_pointcloud/dmc-cartpole-swingup-v0: {<<: *dmc_task, n_timesteps: !!float 62500}
+sb3_pointcloud/dmc-cartpole-swingup-rgb-v0: {<<: *dmc_task_rgb, n_timesteps: !!float 62500}
+sb3_pointcloud/dmc-cartpole-swingup-rgbd-v0: {<<: *dmc_task_rgbd, n_timesteps: !!float 62500}
+sb3_pointcloud/dmc-reacher-easy-v0: {<<: *dmc_task, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-reacher-easy-rgb-v0: {<<: *dmc_task_rgb, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-reacher-easy-rgbd-v0: {<<: *dmc_task_rgbd, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-cheetah-run-v0: {<<: *dmc_task, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-cheetah-run-rgb-v0: {<<: *dmc_task_rgb, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-cheetah-run-rgbd-v0: {<<: *dmc_task_rgbd, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-finger-spin-v0: {<<: *dmc_task, n_timesteps: !!float 250000}
+sb3_pointcloud/dmc-finger-spin-rgb-v0: {<<: *dmc_task_rgb, n_timesteps: !!float 250000}
+sb3_pointcloud/dmc-finger-spin-rgbd-v0: {<<: *dmc_task_rgbd, n_timesteps: !!float 250000}
+sb3_pointcloud/dmc-ball_in_cup-catch-v0: {<<: *dmc_task, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-ball_in_cup-catch-rgb-v0: {<<: *dmc_task_rgb, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-ball_in_cup-catch-rgbd-v0: {<<: *dmc_task_rgbd, n_timesteps: !!float 125000}
+sb3_pointcloud/dmc-walker-walk-v0: {<<: *dmc_task, n_timesteps: !!float 250000}
+sb3_pointcloud/dmc-walker-walk-rgb-v0: {<<: *dmc_task_rgb, n_timesteps: !!float 250000}
+sb3_pointcloud/dmc-walker-walk-rgbd-v0: {<<: *dmc_task_rgbd, n_timesteps: !!float 250000}

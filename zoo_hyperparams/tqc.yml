@@ -24,6 +24,9 @@ sb3_pointcloud/Reacher3D-pointcloud-v0: *reacher3d
 # PlaNet DMC (PointNet [64, 128, 256] -> 50). n_timesteps: 500k env steps / action repeat 8.
 sb3_pointcloud/dmc-cartpole-swingup-v0: &cartpole
   <<: *reacher3d
+  env_kwargs:
+    obs_mode: pointcloud
+    frame_stack: 3  # the paper's (and DrQ's) stack for DMC, also the env default
   n_timesteps: !!float 62500
   buffer_size: 100000
   learning_starts: 1000

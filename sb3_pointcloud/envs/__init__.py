@@ -29,6 +29,9 @@ from sb3_pointcloud.envs.obs_modes import OBS_MODES
 
 NAMESPACE = "sb3_pointcloud"
 REACHER3D_ID = f"{NAMESPACE}/Reacher3D-v0"
+#: Frames the DMC envs stack by default: the paper's code and DrQ stack 3 in every DMC experiment (clouds
+#: along the points axis with one-hot frame ids, images and states along channels).
+DMC_FRAME_STACK = 3
 # The PlaNet tasks (kept in sync with sb3_pointcloud.envs.dmc.PLANET_TASKS; not imported from there
 # so that registration stays free of dm_control).
 DMC_TASKS = (
@@ -99,6 +102,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "DMC_FRAME_STACK",
     "DMC_TASKS",
     "NAMESPACE",
     "PLANET_TASKS",

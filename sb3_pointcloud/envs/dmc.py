@@ -36,6 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_pointcloud.envs import DMC_FRAME_STACK
 from sb3_pointcloud.envs.obs_modes import (
     BASE_MODES,
     check_num_points,
@@ -213,7 +214,7 @@ def make_dmc(
     domain: str,
     task: str,
     obs_mode: str = "pointcloud",
-    frame_stack: int = 1,
+    frame_stack: int = DMC_FRAME_STACK,
     frame: str = "camera_xy",
     num_points: int | None = None,
     include_state: bool = False,
@@ -224,7 +225,8 @@ def make_dmc(
     :param domain: dm_control domain.
     :param task: task of the domain.
     :param obs_mode: ``"state"``, ``"rgb"``, ``"rgbd"`` or ``"pointcloud"`` (xyz + rgb).
-    :param frame_stack: frames to stack (clouds along the points axis, images along channels).
+    :param frame_stack: frames to stack (clouds along the points axis, images along channels); the default 3
+        is the paper's and DrQ's for every DMC experiment, in every observation mode.
     :param frame: point-cloud coordinates, ``"camera_xy"`` (default) or ``"world"``.
     :param num_points: agent points per cloud (``None``: the paper's target; ground gets a third); point-cloud
         mode only.

@@ -16,6 +16,7 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any
 
+from sb3_pointcloud.envs import DMC_FRAME_STACK
 from sb3_pointcloud.experiments.hyperparams import merge_overrides
 from sb3_pointcloud.main import REACHER3D_HYPERPARAMS as MAIN_REACHER3D_HYPERPARAMS
 
@@ -226,13 +227,14 @@ MORE_AUGMENTATION_AGENTS = [
 def dmc_agent(
     label: str, domain: str, task: str, obs_mode: str, augment: bool, **env_kwargs: Any
 ) -> AgentConfig:
-    """A PlaNet-benchmark agent with the paper's DMC hyperparameters (PointNet [64,128,256] -> 50)."""
+    """A PlaNet-benchmark agent with the paper's DMC hyperparameters (PointNet [64,128,256] -> 50), stacking
+    ``frame_stack`` frames (default: the paper's 3)."""
     policy = "PointCloudPolicy" if obs_mode == "pointcloud" else "CnnPolicy"
     return AgentConfig(
         label=label,
         algo="drq",
         env_id=dmc_id(domain, task, obs_mode),
-        env_kwargs=dict(env_kwargs),
+        env_kwargs={"frame_stack": DMC_FRAME_STACK, **env_kwargs},
         hyperparams_file=zoo_file(obs_mode),
         overrides=augmentation_override(augment),
         fallback_hyperparams={**DMC_HYPERPARAMS, "policy": policy},
@@ -264,6 +266,7 @@ def _downsampling_agents() -> list[AgentConfig]:
             task=DOWNSAMPLING_TASK[1],
             agent_points=n_agent,
             ground_points=DOWNSAMPLING_POINTS - n_agent,
+            frame_stack=DMC_FRAME_STACK,
         )
         agents.append(agent)
     return agents

@@ -12,13 +12,15 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_pointcloud.envs import DMC_FRAME_STACK
+
 
 def make_dmc_split(
     domain: str,
     task: str,
     agent_points: int,
     ground_points: int,
-    frame_stack: int = 1,
+    frame_stack: int = DMC_FRAME_STACK,
     frame: str = "camera_xy",
     include_state: bool = False,
     **kwargs: Any,
@@ -30,7 +32,8 @@ def make_dmc_split(
     :param task: task of the domain.
     :param agent_points: points sampled on the agent body (non-ground).
     :param ground_points: points sampled on the ground.
-    :param frame_stack: frames to stack along the points axis.
+    :param frame_stack: frames to stack along the points axis (3, the DMC default of the paper and of
+        :func:`~sb3_pointcloud.envs.dmc.make_dmc`).
     :param frame: ``"camera_xy"`` (paper) or ``"world"``.
     :param include_state: observe ``Dict(points, state)``.
     :param kwargs: passed to :class:`~sb3_pointcloud.envs.dmc.DMCEnv`.
