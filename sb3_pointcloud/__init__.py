@@ -28,7 +28,9 @@ from sb3_pointcloud.common.torch_layers import (
 from sb3_pointcloud.common.wrappers import PointCloudFrameStack, PointCloudObservation
 from sb3_pointcloud.drq import DrQ, DrQPolicy
 from sb3_pointcloud.envs import register_envs
+from sb3_pointcloud.envs.gym_mujoco import register_gym_mujoco_envs
 from sb3_pointcloud.envs.maniskill import register_maniskill_envs
+from sb3_pointcloud.envs.mujoco_scene import FreeCamera, make_pointcloud_env
 from sb3_pointcloud.pointcloud import (
     CameraFrame,
     PointCloudBox,
@@ -41,6 +43,7 @@ from sb3_pointcloud.version import __version__
 register_policy_aliases()
 register_envs()
 register_maniskill_envs()
+register_gym_mujoco_envs()
 
 __all__ = [
     "CameraFrame",
@@ -48,6 +51,7 @@ __all__ = [
     "DrQ",
     "DrQCNNExtractor",
     "DrQPolicy",
+    "FreeCamera",
     "PointCloudBox",
     "PointCloudDictExtractor",
     "PointCloudFrameStack",
@@ -65,6 +69,8 @@ __all__ = [
     "SparseConvExtractor",
     "__version__",
     "make_augmentation",
+    "make_pointcloud_env",
     "register_envs",
+    "register_gym_mujoco_envs",
     "register_maniskill_envs",
 ]

@@ -146,7 +146,10 @@ class MujocoCamera:
 
     :param model: the ``mujoco.MjModel`` (for dm_control: ``physics.model.ptr``). Its
         ``vis.quality.offsamples`` is set to 0 (no MSAA) so depth is exact.
-    :param camera: camera id or name (fixed or tracking cameras; the pose is read from ``MjData``).
+    :param camera: camera id or name (fixed or tracking cameras of the model; the pose is read from
+        ``MjData``), or a ``mujoco.MjvCamera`` of type free or tracking (``lookat``, ``distance``,
+        ``azimuth``, ``elevation``; field of view ``model.vis.global_.fovy``; pose from
+        ``mjv_updateCamera``), see :class:`~sb3_pointcloud.envs.mujoco_scene.FreeCamera`.
     :param width: image width in pixels.
     :param height: image height in pixels.
     :param segmentation: also render geom ids (``-1`` for background / non-geom objects), a second pass.
@@ -161,7 +164,7 @@ class MujocoCamera:
     def __init__(
         self,
         model: mujoco.MjModel,
-        camera: int | str = 0,
+        camera: int | str | mujoco.MjvCamera = 0,
         width: int = 84,
         height: int = 84,
         *,
@@ -177,27 +180,40 @@ class MujocoCamera:
 
         self._mj = mujoco
         self.model = model
-        self.camera_id = (
-            camera
-            if isinstance(camera, int)
-            else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        )
-        if not 0 <= self.camera_id < model.ncam:
-            raise ValueError(f"Camera {camera!r} not found: the model has {model.ncam} cameras")
-        if model.cam_projection[self.camera_id] != mujoco.mjtProjection.mjPROJ_PERSPECTIVE:
-            raise NotImplementedError("Only perspective cameras are supported")
-        if np.any(model.cam_sensorsize[self.camera_id] > 0):
-            raise NotImplementedError("Cameras given by sensorsize / intrinsic are not supported; use fovy")
+        free = isinstance(camera, mujoco.MjvCamera)  # a free / tracking viewer camera, not the model's
+        if free:
+            self.camera_id = -1
+            self._check_free_camera(model, camera)  # type: ignore[arg-type]
+        else:
+            self.camera_id = (
+                camera
+                if isinstance(camera, int)
+                else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            )
+            if not 0 <= self.camera_id < model.ncam:
+                raise ValueError(f"Camera {camera!r} not found: the model has {model.ncam} cameras")
+            if model.cam_projection[self.camera_id] != mujoco.mjtProjection.mjPROJ_PERSPECTIVE:
+                raise NotImplementedError("Only perspective cameras are supported")
+            if np.any(model.cam_sensorsize[self.camera_id] > 0):
+                raise NotImplementedError(
+                    "Cameras given by sensorsize / intrinsic are not supported; use fovy"
+                )
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
             model.vis.global_.offwidth = max(width, model.vis.global_.offwidth)
             model.vis.global_.offheight = max(height, model.vis.global_.offheight)
         self.width, self.height = width, height
         self.segmentation = segmentation
         self.shadow_size = shadow_size
-        self.name = (
-            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera_id) or f"camera{self.camera_id}"
-        )
-        self.intrinsics = intrinsics_from_fovy(float(model.cam_fovy[self.camera_id]), width, height)
+        if free:
+            self.name = "free"
+            fovy = float(model.vis.global_.fovy)
+        else:
+            self.name = (
+                mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera_id)
+                or f"camera{self.camera_id}"
+            )
+            fovy = float(model.cam_fovy[self.camera_id])
+        self.intrinsics = intrinsics_from_fovy(fovy, width, height)
 
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
         flags = mujoco.mjtRndFlag
@@ -206,8 +222,13 @@ class MujocoCamera:
         self._scene.flags[flags.mjRND_SKYBOX] = skybox
         self._option = mujoco.MjvOption()
         self._camera = mujoco.MjvCamera()
-        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        self._camera.fixedcamid = self.camera_id
+        if free:
+            for field in ("type", "trackbodyid", "distance", "azimuth", "elevation"):
+                setattr(self._camera, field, getattr(camera, field))
+            self._camera.lookat[:] = camera.lookat  # type: ignore[union-attr]
+        else:
+            self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            self._camera.fixedcamid = self.camera_id
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
         self._depth = np.empty((height, width), dtype=np.float32)
@@ -234,11 +255,43 @@ class MujocoCamera:
         self._znear = float(np.float32(self.model.vis.map.znear * extent))
         self._zfar = float(np.float32(self.model.vis.map.zfar * extent))
 
+    @staticmethod
+    def _check_free_camera(model: mujoco.MjModel, camera: mujoco.MjvCamera) -> None:
+        import mujoco
+
+        kinds = (mujoco.mjtCamera.mjCAMERA_FREE, mujoco.mjtCamera.mjCAMERA_TRACKING)
+        if camera.type not in kinds:
+            raise ValueError(
+                f"An MjvCamera must be of type mjCAMERA_FREE or mjCAMERA_TRACKING, got {camera.type}; "
+                "pass a model camera by id or name instead"
+            )
+        if camera.orthographic or model.vis.global_.orthographic:
+            raise NotImplementedError("Only perspective cameras are supported")
+        if camera.type == mujoco.mjtCamera.mjCAMERA_TRACKING and not 0 <= camera.trackbodyid < model.nbody:
+            raise ValueError(
+                f"trackbodyid {camera.trackbodyid} is not a body id (the model has {model.nbody})"
+            )
+        if not camera.distance > 0:
+            raise ValueError(f"A free camera needs distance > 0, got {camera.distance}")
+
     def cam_to_world(self, data: mujoco.MjData) -> np.ndarray:
-        """OpenGL-convention camera pose (x right, y up, looking along -z) from ``data.cam_x*``."""
+        """OpenGL-convention camera pose (x right, y up, looking along -z) from ``data.cam_x*`` (free and
+        tracking cameras: from ``mjv_updateCamera``, the pose ``mjr_render`` draws with)."""
+        if self.camera_id < 0:
+            return self._free_camera_pose(data)
         pose = np.eye(4)
         pose[:3, :3] = np.asarray(data.cam_xmat[self.camera_id]).reshape(3, 3)
         pose[:3, 3] = data.cam_xpos[self.camera_id]
+        return pose
+
+    def _free_camera_pose(self, data: mujoco.MjData) -> np.ndarray:
+        mj = self._mj
+        mj.mjv_updateCamera(self.model, data, self._camera, self._scene)
+        gl_camera = mj.mjv_averageCamera(self._scene.camera[0], self._scene.camera[1])  # mono: the mean eye
+        forward, up = np.asarray(gl_camera.forward, np.float64), np.asarray(gl_camera.up, np.float64)
+        pose = np.eye(4)
+        pose[:3, 0], pose[:3, 1], pose[:3, 2] = np.cross(forward, up), up, -forward
+        pose[:3, 3] = gl_camera.pos
         return pose
 
     def _linear_depth(self, buffer: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ from sb3_pointcloud.pointcloud.camera import (
     look_at,
     project_points,
 )
+from sb3_pointcloud.pointcloud.fusion import VoxelDeduplicate
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout, default_layout, get_layout
 from sb3_pointcloud.pointcloud.processing import (
     BoxCrop,
@@ -39,6 +40,7 @@ __all__ = [
     "PointCloudProcessor",
     "ProcessedCloud",
     "SegmentationGroups",
+    "VoxelDeduplicate",
     "default_layout",
     "get_layout",
     "intrinsics_from_fovy",
