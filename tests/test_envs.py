@@ -14,7 +14,14 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from sb3_pointcloud.envs import DMC_FRAME_STACK, DMC_TASKS, dmc_env_id, env_ids, register_envs
+from sb3_pointcloud.envs import (
+    DMC_FRAME_STACK,
+    DMC_TASKS,
+    MOVING_REACHER3D_ID,
+    dmc_env_id,
+    env_ids,
+    register_envs,
+)
 from sb3_pointcloud.envs.obs_modes import OBS_MODES, ChannelFrameStack, depth_to_uint8
 from sb3_pointcloud.pointcloud import PointCloudBox
 
@@ -67,7 +74,8 @@ def test_every_env_and_mode(env_id, obs_mode):
         assert space.contains(obs), (env_id, obs_mode)
         obs, reward, _terminated, truncated, info = env.step(env.action_space.sample())
         assert np.isfinite(reward) and not truncated
-    k = 1 if env_id == REACHER_ID else DMC_FRAME_STACK  # the DMC ids stack the paper's 3 frames by default
+    # default frames: Reacher3D 1, MovingReacher3D 2 (the fewest that solve it), DMC the paper's 3
+    k = {REACHER_ID: 1, MOVING_REACHER3D_ID: 2}.get(env_id, DMC_FRAME_STACK)
     if obs_mode in ("rgb", "rgbd"):
         assert space.shape == (84, 84, k * (3 if obs_mode == "rgb" else 4)) and space.dtype == np.uint8
         assert is_image_space(space)
@@ -102,7 +110,7 @@ def test_registration_is_idempotent_and_complete():
     register_envs()
     for env_id in env_ids(with_modes=True):
         assert env_id in gym.registry
-    assert len(ENV_IDS) == 1 + len(DMC_TASKS) and set(DMC_TASKS) == set(PLANET_TASKS)
+    assert len(ENV_IDS) == 2 + len(DMC_TASKS) and set(DMC_TASKS) == set(PLANET_TASKS)
     env = gym.make("sb3_pointcloud/dmc-walker-walk-rgb-v0")
     assert env.observation_space.shape == (84, 84, 3 * DMC_FRAME_STACK)
     env.close()

@@ -4,6 +4,8 @@
 ``sb3_pointcloud`` namespace:
 
 - ``sb3_pointcloud/Reacher3D-v0``: :func:`~sb3_pointcloud.envs.reacher3d.make_reacher3d`.
+- ``sb3_pointcloud/MovingReacher3D-v0``: its moving-target variant, a velocity task for multi-frame encoders
+  (:func:`~sb3_pointcloud.envs.moving_reacher3d.make_moving_reacher3d`).
 - ``sb3_pointcloud/dmc-<domain>-<task>-v0`` for the six PlaNet tasks: ``dmc-cartpole-swingup-v0``,
   ``dmc-reacher-easy-v0``, ``dmc-cheetah-run-v0``, ``dmc-finger-spin-v0``, ``dmc-ball_in_cup-catch-v0``,
   ``dmc-walker-walk-v0`` (:func:`~sb3_pointcloud.envs.dmc.make_dmc`).
@@ -29,6 +31,7 @@ from sb3_pointcloud.envs.obs_modes import OBS_MODES
 
 NAMESPACE = "sb3_pointcloud"
 REACHER3D_ID = f"{NAMESPACE}/Reacher3D-v0"
+MOVING_REACHER3D_ID = f"{NAMESPACE}/MovingReacher3D-v0"
 #: Frames the DMC envs stack by default: the paper's code and DrQ stack 3 in every DMC experiment (clouds
 #: along the points axis with one-hot frame ids, images and states along channels).
 DMC_FRAME_STACK = 3
@@ -55,10 +58,19 @@ def reacher3d_env_id(obs_mode: str | None = None) -> str:
     return f"{NAMESPACE}/Reacher3D{f'-{obs_mode}' if obs_mode else ''}-v0"
 
 
+def moving_reacher3d_env_id(obs_mode: str | None = None) -> str:
+    """Registered id of the moving-target 3D Reacher, optionally with ``obs_mode`` baked in."""
+    return f"{NAMESPACE}/MovingReacher3D{f'-{obs_mode}' if obs_mode else ''}-v0"
+
+
 def env_ids(with_modes: bool = False) -> list[str]:
     """All registered ids (``with_modes``: also the ids with the mode baked in)."""
     modes: tuple[str | None, ...] = (None, *OBS_MODES) if with_modes else (None,)
-    return [reacher3d_env_id(m) for m in modes] + [dmc_env_id(d, t, m) for d, t in DMC_TASKS for m in modes]
+    return (
+        [reacher3d_env_id(m) for m in modes]
+        + [moving_reacher3d_env_id(m) for m in modes]
+        + [dmc_env_id(d, t, m) for d, t in DMC_TASKS for m in modes]
+    )
 
 
 def register_envs() -> None:
@@ -69,6 +81,12 @@ def register_envs() -> None:
             gym.register(
                 reacher3d_env_id(mode),
                 entry_point="sb3_pointcloud.envs.reacher3d:make_reacher3d",
+                kwargs=kwargs,
+            )
+        if moving_reacher3d_env_id(mode) not in gym.registry:
+            gym.register(
+                moving_reacher3d_env_id(mode),
+                entry_point="sb3_pointcloud.envs.moving_reacher3d:make_moving_reacher3d",
                 kwargs=kwargs,
             )
         for domain, task in DMC_TASKS:
@@ -86,6 +104,8 @@ _LAZY = {
     "PLANET_TASKS": "dmc",
     "make_dmc": "dmc",
     "dmc_processor": "dmc",
+    "MovingReacher3DEnv": "moving_reacher3d",
+    "make_moving_reacher3d": "moving_reacher3d",
     "Reacher3DEnv": "reacher3d",
     "make_reacher3d": "reacher3d",
     "reacher3d_processor": "reacher3d",
@@ -104,10 +124,12 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "DMC_FRAME_STACK",
     "DMC_TASKS",
+    "MOVING_REACHER3D_ID",
     "NAMESPACE",
     "PLANET_TASKS",
     "REACHER3D_ID",
     "DMCEnv",
+    "MovingReacher3DEnv",
     "MujocoCamera",
     "Reacher3DEnv",
     "dmc_env_id",
@@ -115,7 +137,9 @@ __all__ = [
     "ensure_headless_gl",
     "env_ids",
     "make_dmc",
+    "make_moving_reacher3d",
     "make_reacher3d",
+    "moving_reacher3d_env_id",
     "point_statistics",
     "reacher3d_env_id",
     "reacher3d_processor",

@@ -6,6 +6,14 @@ from sb3_pointcloud.common.wrappers.pointcloud import (
     CameraFrameSource,
     PointCloudFrameStack,
     PointCloudObservation,
+    PointCloudSequenceObservation,
 )
 
-__all__ = ["POINTS_KEY", "STATE_KEY", "CameraFrameSource", "PointCloudFrameStack", "PointCloudObservation"]
+__all__ = [
+    "POINTS_KEY",
+    "STATE_KEY",
+    "CameraFrameSource",
+    "PointCloudFrameStack",
+    "PointCloudObservation",
+    "PointCloudSequenceObservation",
+]

@@ -22,7 +22,7 @@ from gymnasium import spaces
 from sb3_pointcloud.pointcloud.camera import CameraFrame
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, get_layout
 from sb3_pointcloud.pointcloud.processing import PointCloudProcessor, ProcessedCloud
-from sb3_pointcloud.pointcloud.stacking import FrameStacker
+from sb3_pointcloud.pointcloud.stacking import FrameStacker, stack_frames
 
 POINTS_KEY = "points"
 STATE_KEY = "state"
@@ -84,16 +84,25 @@ class PointCloudObservation(gym.Wrapper):
     def channel_names(self) -> tuple[str, ...]:
         return self.layout.channel_names
 
+    def _process(self, frames: list[CameraFrame], info: dict) -> ProcessedCloud:
+        """Post-process one instant's frames; keeps the cloud and reports its counts in ``info``."""
+        assert self._rng is not None
+        cloud = self.processor(frames, self._rng)
+        self.last_cloud = cloud  # the full ProcessedCloud (groups, counts), for viewers and statistics
+        info["point_cloud"] = {"counts": cloud.counts, "num_invalid": cloud.num_invalid, "empty": cloud.empty}
+        return cloud
+
+    def _points(self, info: dict) -> np.ndarray:
+        return self._process(self._render_frames(), info).points
+
     def _observe(self, obs: Any, info: dict) -> Any:
         if self._rng is None:
             self._rng = np.random.default_rng(self.env.unwrapped.np_random.integers(2**63))
-        cloud = self.processor(self._render_frames(), self._rng)
-        self.last_cloud = cloud  # the full ProcessedCloud (groups, counts), for viewers and statistics
-        info["point_cloud"] = {"counts": cloud.counts, "num_invalid": cloud.num_invalid, "empty": cloud.empty}
+        points = self._points(info)
         if not self.include_state:
-            return cloud.points
+            return points
         state = np.asarray(spaces.flatten(self._state_space, obs), dtype=np.float32)
-        return {POINTS_KEY: cloud.points, STATE_KEY: state}
+        return {POINTS_KEY: points, STATE_KEY: state}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -104,6 +113,33 @@ class PointCloudObservation(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return self._observe(obs, info), reward, terminated, truncated, info
+
+
+class PointCloudSequenceObservation(PointCloudObservation):
+    """:class:`PointCloudObservation` for envs that show several instants in one observation (e.g. the frames
+    of a moving target, :mod:`sb3_pointcloud.envs.moving_reacher3d`): the env's ``render_sequence()`` returns
+    one list of camera frames per instant, oldest first, and ``frame_stack`` says how many. Each instant is
+    post-processed alone, then the clouds are stacked as :class:`PointCloudFrameStack` stacks them
+    (``(k * N, C + k)``, one-hot frame ids). ``info["point_cloud"]`` and ``last_cloud``: the last instant.
+    """
+
+    def __init__(self, env: gym.Env, processor: PointCloudProcessor, include_state: bool = False):
+        super().__init__(env, processor, include_state=include_state)
+        try:
+            self._render_sequence = env.get_wrapper_attr("render_sequence")
+            self.frame_stack = int(env.get_wrapper_attr("frame_stack"))
+        except AttributeError as error:
+            raise TypeError(f"{env} does not provide render_sequence() and frame_stack") from error
+        self.layout = processor.layout.stacked(self.frame_stack) if self.frame_stack > 1 else processor.layout
+        if isinstance(self.observation_space, spaces.Dict):
+            self.observation_space = spaces.Dict(
+                {**self.observation_space.spaces, POINTS_KEY: PointCloudBox(self.layout)}
+            )
+        else:
+            self.observation_space = PointCloudBox(self.layout)
+
+    def _points(self, info: dict) -> np.ndarray:
+        return stack_frames([self._process(frames, info).points for frames in self._render_sequence()])
 
 
 class PointCloudFrameStack(gym.Wrapper):
