@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Idempotent set-up of a fresh Debian machine for sb3_pointcloud: Debian packages for headless
 # rendering, a virtual environment in .venv with torch 2.13.0 (CPU) installed first, then the package.
-# Usage: bash scripts/setup.sh            (core + dmc + zoo + extra + tests + docs extras)
+# Usage: bash scripts/setup.sh            (core + dmc + zoo + cluster + extra + tests + docs extras)
 #        SB3PC_MANISKILL=1 bash scripts/setup.sh   (also ManiSkill3 + a Vulkan driver)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -9,7 +9,9 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 VENV=${VENV:-.venv}
 TORCH_VERSION=2.13.0
-APT_PACKAGES=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2 libosmesa6 postgresql)
+# slurmctld slurmd slurm-client munge: the one-node Slurm the cluster-launcher tests start (docs/cluster.md)
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2 libosmesa6 postgresql
+  slurmctld slurmd slurm-client munge)
 
 have_all_debs() {
   for p in "$@"; do dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || return 1; done
@@ -29,7 +31,7 @@ fi
 # shellcheck disable=SC1091
 . "$VENV/bin/activate"
 
-EXTRAS="dmc,zoo,extra,tests,docs"
+EXTRAS="dmc,zoo,cluster,extra,tests,docs"
 if [ "${SB3PC_MANISKILL:-0}" = "1" ]; then EXTRAS="$EXTRAS,maniskill"; fi
 # One stamp per extras set, so alternating the two commands does not reinstall each time.
 STAMP="$VENV/.sb3pc-installed-${EXTRAS//,/-}"
