@@ -437,9 +437,12 @@ EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {
 
 
 def get_extractor_class(name: str | type[BaseFeaturesExtractor]) -> type[BaseFeaturesExtractor]:
-    """Extractor class from its config name (``"pointnet"``, ``"sparseconv"``, ``"cnn"``) or the class."""
+    """Extractor class from its config name (``"pointnet"``, ``"sparseconv"``, ``"cnn"``, the temporal
+    ``"pointnet_late"`` and ``"pointnet_motion"``) or the class."""
     if isinstance(name, type):
         return name
+    from sb3_pointcloud.common import temporal  # noqa: F401  (builds on PointNet; registers its encoders)
+
     try:
         return EXTRACTORS[name.lower()]
     except KeyError:
