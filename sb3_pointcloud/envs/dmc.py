@@ -17,12 +17,16 @@ ball_in_cup 74 / 1762, walker 505 / 2961 (``python -m sb3_pointcloud.envs.stats`
 cartpole have fewer agent points than their target, so theirs are padded by repeats. ``rgbd`` maps
 depth 0-10 m to 0-255.
 
-Rendering (:class:`~sb3_pointcloud.envs.rendering.MujocoCamera` on ``physics.model.ptr``) is one pass
-without MSAA, so depth is exact. Shadows and reflections are kept, as in dm_control, but with a 1024²
-instead of a 4096² shadow map: on Mesa llvmpipe a frame takes 6-16 ms instead of 30-48 ms, and the image
-is the same (mean absolute difference < 0.1 / 255). Against ``physics.render`` (MSAA 4x) the mean absolute
-RGB difference is 0.6-0.8 / 255, all at object edges. Turning shadows off (``shadows=False``) saves a
-few more ms but changes the agent's view (mean difference 0.5-26 / 255).
+Rendering (:class:`~sb3_pointcloud.envs.rendering.MujocoCamera` on ``physics.model.ptr``) is one
+``mjr_render`` without MSAA, so depth is exact. Shadows and reflections are kept, as in dm_control, but
+with a 256² instead of a 4096² shadow map: the shadow pass draws the whole map, which on Mesa llvmpipe
+makes an 84x84 frame take 30-45 ms with 4096², 5-7 ms with 1024² and 3-5 ms with 256², while the image
+barely changes (mean absolute difference to 4096² below 0.1 / 255 on every task, over 20 random-policy
+frames; a few shadow-edge pixels differ, as they do with 1024²). Depth is unaffected. Against
+``physics.render`` (MSAA 4x) the mean absolute RGB difference is 0.6-0.8 / 255, all at object edges.
+Turning shadows off (``shadows=False``) saves a few more ms but changes the agent's view (mean
+difference 0.5-26 / 255). ``python benchmarks/envs.py`` compares a point-cloud step with a state step
+plus one bare render of the same camera.
 
 Seeding: ``reset(seed=s)`` reseeds the task's ``RandomState`` from ``s``, so episodes reproduce exactly.
 """
@@ -92,7 +96,8 @@ class DMCEnv(gym.Env):
     :param depth_range: ``(near, far)`` metres mapped to ``0..255`` in ``rgbd`` mode (far = the clip).
     :param shadows: render shadows (as dm_control does).
     :param reflections: render floor reflections (as dm_control does).
-    :param shadow_size: shadow-map size (``None``: the model's, 4096).
+    :param shadow_size: shadow-map size (``None``: the model's, 4096; the default 256 gives the same image
+        within 0.1 / 255 on average, several times faster on software GL).
     :param render_mode: ``"rgb_array"`` (the observation camera's image) or ``None``.
     :param environment_kwargs: passed to ``suite.load`` (e.g. ``{"flat_observation": True}``).
     """
@@ -110,7 +115,7 @@ class DMCEnv(gym.Env):
         depth_range: tuple[float, float] = (0.0, DISTANCE_CLIP),
         shadows: bool = True,
         reflections: bool = True,
-        shadow_size: int | None = 1024,
+        shadow_size: int | None = 256,
         render_mode: str | None = None,
         environment_kwargs: dict | None = None,
     ):

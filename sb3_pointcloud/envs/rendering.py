@@ -17,9 +17,10 @@ anti-aliasing from the RGB image: edges are one pixel hard instead of blended). 
 with MuJoCo's reversed-Z map and linearised in float64 with ``znear, zfar = model.vis.map.{znear,zfar} *
 model.stat.extent``; pixels where nothing was drawn get ``depth = inf``.
 
-Cost: on a software rasteriser (Mesa llvmpipe), shadows dominate: an 84x84 DMC frame takes 25-50 ms
-with MuJoCo's default 4096² shadow map, 6-16 ms with a 1024² map (the DMC envs' default: the same 84x84
-image, mean difference < 0.1 / 255), 3-6 ms without shadows and ~2 ms without shadows and reflections.
+Cost: on a software rasteriser (Mesa llvmpipe), shadows dominate: an 84x84 DMC frame takes 30-45 ms
+with MuJoCo's default 4096² shadow map, 5-7 ms with a 1024² map, 3-5 ms with a 256² map (the DMC envs'
+default: the same 84x84 image, mean difference < 0.1 / 255), 1.5-2 ms without shadows and ~1 ms without
+shadows and reflections (ball_in_cup is slower: its slack string is drawn as 28 capsules).
 Shadows and reflections change the RGB image (not the geometry), so they are on by default and can be
 turned off per camera (``shadows=False, reflections=False``) where the look does not matter.
 

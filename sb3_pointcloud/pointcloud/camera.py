@@ -163,11 +163,13 @@ class DepthLifter:
         if self.max_distance is not None:  # Euclidean clip; invalid depths already fail `valid`
             with np.errstate(invalid="ignore"):
                 valid &= depth * self._ray_norms <= self.max_distance  # type: ignore[operator]
-        cam_points = rays[valid] * depth[valid, None].astype(np.float64)  # OpenCV camera frame
+        # Gather by index (`take`): several times faster than boolean masks on (H*W, 3) arrays.
+        index = np.flatnonzero(valid)
+        cam_points = rays.take(index, axis=0) * depth.take(index).astype(np.float64)[:, None]  # OpenCV frame
         pose = opencv_pose(frame.cam_to_world, frame.convention)
-        xyz = cam_points @ pose[:3, :3].T + pose[:3, 3]
-        rgb = frame.rgb.reshape(-1, 3)[valid].astype(np.float32) * np.float32(1.0 / 255.0)
-        seg = None if frame.segmentation is None else np.asarray(frame.segmentation).reshape(-1)[valid]
+        xyz = cam_points @ np.ascontiguousarray(pose[:3, :3].T) + pose[:3, 3]
+        rgb = frame.rgb.reshape(-1, 3).take(index, axis=0).astype(np.float32) * np.float32(1.0 / 255.0)
+        seg = None if frame.segmentation is None else np.asarray(frame.segmentation).reshape(-1).take(index)
         return LiftedPoints(xyz.astype(np.float32), rgb, seg, num_invalid)
 
 

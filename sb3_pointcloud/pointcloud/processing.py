@@ -53,13 +53,14 @@ class PointCloud:
 
     def select(self, mask: np.ndarray) -> PointCloud:
         """The sub-cloud of the points where ``mask`` is true."""
-        seg = None if self.segmentation is None else self.segmentation[mask]
+        index = np.flatnonzero(mask)  # `take` by index: much faster than boolean masks on (M, 3) arrays
+        seg = None if self.segmentation is None else self.segmentation.take(index)
         return replace(
             self,
-            xyz=self.xyz[mask],
-            rgb=self.rgb[mask],
-            groups=self.groups[mask],
-            camera_index=self.camera_index[mask],
+            xyz=self.xyz.take(index, axis=0),
+            rgb=self.rgb.take(index, axis=0),
+            groups=self.groups.take(index),
+            camera_index=self.camera_index.take(index),
             segmentation=seg,
         )
 
@@ -328,12 +329,12 @@ class PointCloudProcessor:
         points = np.zeros(self.layout.shape, dtype=np.float32)
         groups = np.full(self.num_points, -1, dtype=np.int64)
         if len(index):
-            xyz = cloud.xyz[index]
+            xyz = cloud.xyz.take(index, axis=0)
             if self.frame == "camera_xy":
-                xyz = xyz - np.array([*cloud.camera_positions[0, :2], 0.0], dtype=np.float32)
+                xyz -= np.array([*cloud.camera_positions[0, :2], 0.0], dtype=np.float32)
             points[:, 0:3] = xyz
-            points[:, 3:6] = cloud.rgb[index]
-            groups = cloud.groups[index]
+            points[:, 3:6] = cloud.rgb.take(index, axis=0)
+            groups = cloud.groups.take(index)
             for j, name in enumerate(self.group_channels):
                 if name in cloud.group_names:
                     points[:, 6 + j] = groups == cloud.group_names.index(name)
