@@ -224,6 +224,16 @@ def reference_distances(episodes: int = 2000, seed: int = 0, **env_kwargs: Any) 
     return distances
 
 
+def reference_returns(episodes: int = 2000) -> dict[str, float]:
+    """:func:`reference_distances` of the single-frame and oracle policies as mean returns (``-distance``),
+    named for tables and learning curves (the experiment runner computes the random policy itself)."""
+    distances = reference_distances(episodes)
+    return {
+        "best single-frame policy (zero velocity)": -distances["single_frame"],
+        "oracle": -distances["oracle"],
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=f"Expected final distance (m) of the reference policies on {MOVING_REACHER3D_ID}",

@@ -223,6 +223,43 @@ MORE_AUGMENTATION_AGENTS = [
 ]
 
 
+# ---------------------------------------------------------------------------------------------- temporal
+MOVING_REACHER3D_ID = "sb3_pointcloud/MovingReacher3D-v0"
+#: The temporal encoders (:mod:`sb3_pointcloud.common.temporal`) beside the paper's one-hot early fusion
+TEMPORAL_ENCODERS = {
+    "PointNet one-hot": "pointnet",
+    "PointNet late fusion": "pointnet_late",
+    "PointNet motion": "pointnet_motion",
+}
+TEMPORAL_FRAMES = (1, 2, 3)
+
+
+def _temporal_agents() -> list[AgentConfig]:
+    """DrQ on MovingReacher3D: the RGB-D CNN (channel stacking) and each point-cloud encoder with 1 to 3
+    frames, then the new encoders on the original (static, 1-frame) Reacher3D beside ``DrQ PointNet`` of the
+    ``reacher3d`` experiment (its runs can be reused), to check they do not regress."""
+    agents = []
+    for k in TEMPORAL_FRAMES[:2]:
+        agent = reacher3d_agent(f"DrQ RGB-D CNN {k} frame{'s' if k > 1 else ''}", "rgbd", augment=True)
+        agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id("rgbd")
+        agent.env_kwargs = {**agent.env_kwargs, "frame_stack": k}
+        agents.append(agent)
+    for name, encoder in TEMPORAL_ENCODERS.items():
+        overrides = dict(policy_kwargs=dict(features_extractor_class=encoder))
+        for k in TEMPORAL_FRAMES:
+            label = f"DrQ {name} {k} frame{'s' if k > 1 else ''}"
+            agent = reacher3d_agent(label, "pointcloud", augment=True, overrides=overrides, frame_stack=k)
+            agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id()
+            agents.append(agent)
+    agents.append(DRQ_POINTNET)  # one-hot PointNet on Reacher3D, the agent of the reacher3d experiment
+    for name, encoder in list(TEMPORAL_ENCODERS.items())[1:]:
+        overrides = dict(policy_kwargs=dict(features_extractor_class=encoder))
+        agents.append(
+            reacher3d_agent(f"Reacher3D DrQ {name}", "pointcloud", augment=True, overrides=overrides)
+        )
+    return agents
+
+
 # ----------------------------------------------------------------------------------------------- DMC
 def dmc_agent(
     label: str, domain: str, task: str, obs_mode: str, augment: bool, **env_kwargs: Any
@@ -380,6 +417,19 @@ def _experiments() -> dict[str, ExperimentConfig]:
             agents=[SAC_POINTNET, DRQ_POINTNET, *MORE_AUGMENTATION_AGENTS],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,
+            **reacher,  # type: ignore[arg-type]
+        ),
+        ExperimentConfig(
+            name="temporal",
+            description="The paper's open problem (multi-frame stacking): 1 to 3 frames of a moving target"
+            " (MovingReacher3D) for the RGB-D CNN, one-hot PointNet and two new temporal "
+            "encoders (late fusion, motion features); the new encoders also on the static Reacher3D.",
+            agents=_temporal_agents(),
+            timesteps=REACHER3D_TIMESTEPS,
+            extra=dict(
+                reference_env=MOVING_REACHER3D_ID.replace("-v0", "-state-v0"),
+                reference_returns="sb3_pointcloud.envs.moving_reacher3d:reference_returns",
+            ),
             **reacher,  # type: ignore[arg-type]
         ),
         ExperimentConfig(

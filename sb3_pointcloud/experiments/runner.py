@@ -148,7 +148,8 @@ class RandomAgent:
 
 
 def random_reference(exp: ExperimentConfig, out: Path) -> dict[str, float]:
-    """Mean return of a random policy on ``exp.extra["reference_env"]`` (cached in ``reference.json``)."""
+    """Mean return of a random policy on ``exp.extra["reference_env"]``, plus those of
+    ``exp.extra["reference_returns"]`` if given (cached in ``reference.json``)."""
     env_id = exp.extra.get("reference_env")
     if not env_id:
         return {}
@@ -160,6 +161,9 @@ def random_reference(exp: ExperimentConfig, out: Path) -> dict[str, float]:
     result = evaluate(RandomAgent(env), env, episodes, info_keywords=exp.info_keywords)
     env.close()
     ref = {f"random policy ({episodes} episodes)": result["eval_return"]}
+    if "reference_returns" in exp.extra:  # "module:function" giving more references, {name: mean return}
+        module, function = exp.extra["reference_returns"].split(":")
+        ref.update(getattr(importlib.import_module(module), function)())
     _write_json(cache, ref)
     return ref
 
