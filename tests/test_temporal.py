@@ -1,0 +1,164 @@
+"""Temporal encoders (late fusion, motion): spaces, invariances, DrQ, buffer, augmentation, save/load."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+import sb3_pointcloud  # noqa: F401  (registers the ids)
+from sb3_pointcloud import DrQ
+from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
+from sb3_pointcloud.common.temporal import (
+    LateFusionPointNetExtractor,
+    MotionPointNetExtractor,
+    nearest_displacements,
+    split_frames,
+)
+from sb3_pointcloud.common.torch_layers import PointCloudDictExtractor, get_extractor_class
+from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
+from sb3_pointcloud.pointcloud.stacking import stack_frames
+from tests.envs import RandomCloudEnv
+
+ENCODERS = {"pointnet_late": LateFusionPointNetExtractor, "pointnet_motion": MotionPointNetExtractor}
+SMALL = dict(features_dim=12, mlp_dims=(8, 16))
+N = 16
+
+
+def stacked_space(k: int, n: int = N) -> PointCloudBox:
+    single = PointCloudLayout(("x", "y", "z", "r", "g", "b"), n, 1)
+    return PointCloudBox(single.stacked(k) if k > 1 else single)
+
+
+def stacked_batch(k: int, b: int = 4, seed: int = 0) -> th.Tensor:
+    rng = np.random.default_rng(seed)
+    return th.as_tensor(
+        np.stack(
+            [
+                stack_frames([rng.uniform(-1, 1, (N, 6)).astype(np.float32) for _ in range(k)])
+                for _ in range(b)
+            ]
+        )
+    )
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("name", sorted(ENCODERS))
+def test_shapes_for_every_encoder_and_frame_count(name, k):
+    th.manual_seed(0)
+    cls = get_extractor_class(name)
+    assert cls is ENCODERS[name]
+    space = stacked_space(k)
+    extractor = cls(space, **SMALL)
+    out = extractor(stacked_batch(k))
+    assert out.shape == (4, 12) and out.dtype == th.float32 and th.isfinite(out).all()
+    out.sum().backward()
+    assert all(p.grad is not None for p in extractor.parameters() if p.requires_grad)
+    # the same encoder as the visual part of the Dict extractor (ManiSkill-style observations)
+    dict_space = spaces.Dict({"points": space, "state": spaces.Box(-1, 1, (3,), np.float32)})
+    dict_extractor = PointCloudDictExtractor(
+        dict_space, name, features_dim=12, visual_extractor_kwargs={"mlp_dims": (8,)}
+    )
+    assert dict_extractor({"points": stacked_batch(k), "state": th.zeros(4, 3)}).shape == (4, 15)
+
+
+def test_late_fusion_ignores_point_order_within_a_frame_but_not_frame_order():
+    th.manual_seed(0)
+    extractor = LateFusionPointNetExtractor(stacked_space(3), **SMALL).eval()
+    x = stacked_batch(3)
+    out = extractor(x)
+    permuted = x.clone().reshape(4, 3, N, -1)
+    permuted = permuted[:, :, th.randperm(N)].reshape(4, 3 * N, -1)  # shuffle points inside every frame
+    th.testing.assert_close(extractor(permuted), out)
+    swapped = x.clone().reshape(4, 3, N, -1)
+    swapped[:, [0, 1]] = swapped[:, [1, 0]]  # swap the contents of frames 0 and 1 (ids stay in place)
+    assert not th.allclose(extractor(swapped.reshape(4, 3 * N, -1)), out, atol=1e-4)
+
+
+def test_split_frames_recovers_the_frames_oldest_first():
+    rng = np.random.default_rng(0)
+    frames = [rng.uniform(-1, 1, (N, 6)).astype(np.float32) for _ in range(3)]
+    x = th.as_tensor(stack_frames(frames))[None]
+    split = split_frames(x, stacked_space(3).layout)
+    assert split.shape == (1, 3, N, 6)  # one-hot ids dropped
+    for t_, frame in enumerate(frames):
+        np.testing.assert_array_equal(split[0, t_].numpy(), frame)
+
+
+def test_motion_features_are_the_displacement_to_the_previous_frame():
+    rng = np.random.default_rng(0)
+    first = rng.uniform(-1, 1, (N, 3)) * 10  # points far apart relative to the motion
+    velocity = np.array([0.05, -0.02, 0.03])
+    second = (first + velocity)[rng.permutation(N)]  # moved, and stored in another order
+    frames = th.as_tensor(np.stack([first, second])[None], dtype=th.float32)
+    motion = nearest_displacements(frames)
+    th.testing.assert_close(motion[0, 0], th.zeros(N, 3))
+    th.testing.assert_close(
+        motion[0, 1], th.as_tensor(velocity, dtype=th.float32).expand(N, 3), atol=1e-5, rtol=0
+    )
+    # a shift of the whole stack (the default 3D augmentation) leaves the displacements unchanged
+    shifted = frames + th.tensor([1.0, 2.0, -3.0])
+    th.testing.assert_close(nearest_displacements(shifted), motion, atol=1e-5, rtol=0)
+
+
+def test_plain_box_is_one_frame():
+    plain = spaces.Box(-np.inf, np.inf, (N, 6), np.float32)
+    for cls in ENCODERS.values():
+        assert cls(plain, **SMALL)(th.rand(2, N, 6)).shape == (2, 12)
+
+
+@pytest.mark.parametrize("name", sorted(ENCODERS))
+def test_drq_learns_saves_and_loads_with_each_encoder(name, tmp_path):
+    env = RandomCloudEnv(n_points=N, frame_stack=2, max_steps=5)
+    model = DrQ(
+        "PointCloudPolicy",
+        env,
+        learning_starts=20,
+        batch_size=8,
+        buffer_size=200,
+        policy_kwargs=dict(features_extractor_class=name, features_extractor_kwargs=SMALL, net_arch=[16]),
+        seed=0,
+    )
+    assert isinstance(model.replay_buffer, PointCloudReplayBuffer)
+    assert isinstance(model.policy.actor.features_extractor, ENCODERS[name])
+    model.learn(40)
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, deterministic=True)
+    model.save(tmp_path / "model")
+    loaded = DrQ.load(tmp_path / "model", env=env)
+    assert isinstance(loaded.policy.actor.features_extractor, ENCODERS[name])
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+    assert loaded.observation_space.layout.frame_stack == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["pointnet_late", "pointnet_motion"])
+def test_drq_beats_the_single_frame_reference_on_the_velocity_task(name):
+    """A tiny budget on MovingReacher3D with 2 frames: the final distance beats the best any 1-frame policy
+    can do (4.1 m, :func:`~sb3_pointcloud.envs.moving_reacher3d.reference_distances`)."""
+    from sb3_pointcloud.envs.moving_reacher3d import reference_distances
+
+    env = gym.make("sb3_pointcloud/MovingReacher3D-v0", frame_stack=2, image_size=42)
+    model = DrQ(
+        "PointCloudPolicy",
+        env,
+        learning_starts=300,
+        batch_size=32,
+        buffer_size=3000,
+        learning_rate=1e-3,
+        policy_kwargs=dict(
+            features_extractor_class=name,
+            features_extractor_kwargs=dict(features_dim=128, mlp_dims=[32, 64, 128]),
+            net_arch=[256, 256],
+        ),
+        seed=0,
+    )
+    model.learn(2000)
+    distances = []
+    for episode in range(100):
+        obs, _ = env.reset(seed=10_000 + episode)
+        distances.append(env.step(model.predict(obs, deterministic=True)[0])[4]["distance"])
+    single_frame = reference_distances(episodes=500)["single_frame"]
+    assert np.mean(distances) < single_frame, (np.mean(distances), single_frame)
