@@ -4,6 +4,10 @@ Trains the experiment's agents x seeds from the zoo hyperparameter files in para
 finished runs are skipped, partial ones redone), then writes ``learning_curves.png`` and ``summary.md``
 (and, for analysis experiments, their table and figure) into ``--out``. ``list`` shows all experiments.
 
+``--cluster slurm`` submits every run as a Slurm job instead (submitit), with ``--cpus-per-run``,
+``--gpus-per-run``, ``--time-limit``, ``--partition``; ``--status`` shows the runs done / running / failed;
+``--resume`` waits for the jobs of a launcher that was killed. See docs/cluster.md.
+
 Paper: https://arxiv.org/abs/2306.06799
 """
 
@@ -58,6 +62,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env-kwargs", nargs="*", default=[], help="KEY=VALUE env kwargs for every agent")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--summary-only", action="store_true", help="only rewrite the plots and tables")
+    engine = parser.add_argument_group("cluster engine (docs/cluster.md)")
+    engine.add_argument(
+        "--cluster",
+        choices=["slurm", "local"],
+        default=None,
+        help="submit each run as a submitit job: to Slurm, or to local processes (default: --jobs processes)",
+    )
+    engine.add_argument("--cpus-per-run", type=int, default=1, help="CPUs of each run (its torch threads)")
+    engine.add_argument("--gpus-per-run", type=int, default=0, help="GPUs of each run (with --device cuda)")
+    engine.add_argument("--time-limit", type=int, default=24 * 60, help="minutes per run (Slurm --time)")
+    engine.add_argument("--partition", default=None, help="Slurm partition (default: the cluster's default)")
+    engine.add_argument("--mem-gb", type=float, default=None, help="memory per run in GB")
+    engine.add_argument("--sbatch", nargs="*", default=[], help="KEY=VALUE further sbatch options")
+    engine.add_argument(
+        "--max-retries", type=int, default=2, help="resubmissions of a run whose job was cancelled or killed"
+    )
+    engine.add_argument("--poll", type=float, default=30.0, help="seconds between looks at the jobs")
+    engine.add_argument(
+        "--resume", action="store_true", help="wait for the live jobs of an earlier (killed) launcher"
+    )
+    engine.add_argument("--status", action="store_true", help="show the runs done / running / failed; exit")
     args = parser.parse_args(argv)
 
     if args.name == "list":
@@ -85,6 +110,41 @@ def main(argv: list[str] | None = None) -> int:
 
     from sb3_pointcloud.experiments.runner import run_experiment, summarize
 
+    launcher = None
+    refusals: tuple[type[Exception], ...] = ()  # a launcher's refusal to start: a message, not a traceback
+    if args.cluster is not None or args.status:
+        from sb3_pointcloud.experiments.cluster import (
+            ClusterResources,
+            LiveJobsError,
+            SubmititLauncher,
+            format_status,
+            grid_status,
+        )
+
+        refusals = (LiveJobsError,)
+        resources = ClusterResources(
+            cpus=args.cpus_per_run,
+            gpus=args.gpus_per_run,
+            time_limit_min=args.time_limit,
+            partition=args.partition,
+            mem_gb=args.mem_gb,
+            sbatch=parse_assignments(args.sbatch),
+        )
+        launcher = SubmititLauncher(
+            args.cluster or "slurm",
+            resources,
+            max_retries=args.max_retries,
+            resume=args.resume,
+            poll_s=args.poll,
+            max_in_flight=args.jobs if args.cluster == "local" else None,
+        )
+        if args.status:
+            rows = grid_status(exp, out, seeds, launcher)
+            print(format_status(rows))
+            return 0
+    elif args.resume:
+        parser.error("--resume waits for cluster jobs: give --cluster")
+
     failed: list[str] = []
     if args.summary_only:
         summarize(exp, out, seeds)
@@ -96,16 +156,21 @@ def main(argv: list[str] | None = None) -> int:
             and args.timesteps < exp.paper_timesteps
         ):
             print(f"note: {args.timesteps} < paper budget {exp.paper_timesteps}: a shortened run")
-        status = run_experiment(
-            exp,
-            out,
-            seeds=seeds,
-            timesteps=args.timesteps,
-            jobs=args.jobs,
-            zoo_dir=args.zoo_dir,
-            reuse=args.reuse,
-            device=args.device,
-        )
+        try:
+            status = run_experiment(
+                exp,
+                out,
+                seeds=seeds,
+                timesteps=args.timesteps,
+                jobs=args.jobs,
+                zoo_dir=args.zoo_dir,
+                reuse=args.reuse,
+                device=args.device,
+                launcher=launcher,
+            )
+        except refusals as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
         failed = status["failed"]
     if exp.kind == "robustness":
         from sb3_pointcloud.experiments.analyses import run_robustness

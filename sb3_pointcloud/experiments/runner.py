@@ -1,4 +1,4 @@
-"""Run the agents x seeds of an experiment in parallel processes, resumably, and report them.
+"""Run the agents x seeds of an experiment in local processes or on a cluster, resumably, and report them.
 
 Layout of ``out`` (one folder per run)::
 
@@ -9,7 +9,9 @@ Layout of ``out`` (one folder per run)::
     <out>/learning_curves.png, summary.md, summary.json
 
 A run folder without ``done.json`` is a crashed or interrupted run: it is deleted and redone from scratch;
-finished runs are never redone (delete their folder to redo them).
+finished runs are never redone (delete their folder to redo them). Where the runs run is a
+:class:`Launcher`: local processes (:class:`ProcessLauncher`, ``--jobs``) or a cluster engine
+(:class:`sb3_pointcloud.experiments.cluster.SubmititLauncher`, ``--cluster slurm``).
 
 Paper: "On the Efficacy of 3D Point Cloud Reinforcement Learning", https://arxiv.org/abs/2306.06799
 """
@@ -258,38 +260,80 @@ def _reuse(spec: RunSpec, reuse_dirs: Sequence[str | os.PathLike]) -> bool:
     return False
 
 
-def run_experiment(
+#: ``finished(spec, result, error)``: a launcher's report of one run (``error``: a traceback or message).
+Finished = Callable[[RunSpec, dict[str, Any] | None, str | None], None]
+
+
+def run_name(spec: RunSpec) -> str:
+    """``"<agent label> seed <s>"``, the name of a run in logs and in :func:`run_experiment`'s status."""
+    return f"{spec.agent.label} seed {spec.seed}"
+
+
+class Launcher:
+    """Where :func:`run_experiment` runs its runs: a strategy object.
+
+    :func:`run_experiment` keeps the plan (seed-major order, finished runs skipped, identical runs reused,
+    partial runs redone from scratch by :func:`execute`, which writes ``done.json`` atomically, the summary
+    once every run is over); a launcher only executes the runs it is given and reports each one.
+    """
+
+    def threads_per_run(self) -> int:
+        """Torch threads of one run."""
+        return 1
+
+    def launch(self, specs: Sequence[RunSpec], out: Path, finished: Finished) -> None:
+        """Execute ``specs`` (in this order where the engine keeps an order), call ``finished`` once per run.
+
+        :param specs: the runs to do, seed-major.
+        :param out: the experiment's output folder (for the launcher's own records).
+        :param finished: called with ``(spec, result, None)`` or ``(spec, None, error)``.
+        """
+        raise NotImplementedError
+
+
+class ProcessLauncher(Launcher):
+    """Runs in local processes: ``jobs`` at a time, a fresh spawned process per run (``jobs=1``: this one).
+
+    :param jobs: parallel processes (default ``min(2, cpu count)``).
+    """
+
+    def __init__(self, jobs: int | None = None):
+        self.jobs = min(2, os.cpu_count() or 1) if jobs is None else max(1, jobs)
+
+    def threads_per_run(self) -> int:
+        return max(1, (os.cpu_count() or 1) // self.jobs)
+
+    def launch(self, specs: Sequence[RunSpec], out: Path, finished: Finished) -> None:
+        if self.jobs == 1 or len(specs) <= 1:
+            for spec in specs:
+                try:
+                    finished(spec, execute(spec), None)
+                except Exception:
+                    finished(spec, None, traceback.format_exc())
+            return
+        # a fresh process per run: no GL context, thread setting or memory carried over between runs
+        with ProcessPoolExecutor(
+            max_workers=self.jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1
+        ) as pool:
+            futures = {pool.submit(execute, spec): spec for spec in specs}
+            for future in as_completed(futures):
+                try:
+                    finished(futures[future], future.result(), None)
+                except Exception:
+                    finished(futures[future], None, traceback.format_exc())
+
+
+def plan_runs(
     exp: ExperimentConfig,
     out: str | os.PathLike,
-    seeds: int | None = None,
+    seeds: int,
     timesteps: int | None = None,
-    jobs: int | None = None,
     zoo_dir: str | os.PathLike = DEFAULT_ZOO_DIR,
-    reuse: Sequence[str | os.PathLike] = (),
+    threads: int = 1,
     device: str = "cpu",
-    log: Callable[[str], None] = print,
-) -> dict[str, Any]:
-    """Run (or resume) every agent x seed of ``exp`` and write the learning curves and summary.
-
-    Runs are ordered seed-major (all agents' seed 0 first), so an interrupted experiment has balanced seeds.
-
-    :param exp: the experiment.
-    :param out: output folder.
-    :param seeds: number of seeds (default ``exp.seeds``), seeds are ``0 .. seeds - 1``.
-    :param timesteps: budget of every run (default: the agent's ``timesteps``, else ``exp.timesteps``).
-    :param jobs: parallel processes (default ``min(2, cpu count)``); 1 runs in this process.
-    :param zoo_dir: folder of the zoo hyperparameter files.
-    :param reuse: other experiments' output folders whose finished identical runs are copied.
-    :param device: torch device of the models.
-    :param log: progress messages.
-    :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "summary": ...}``.
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    seeds = exp.seeds if seeds is None else seeds
-    jobs = min(2, os.cpu_count() or 1) if jobs is None else max(1, jobs)
-    threads = max(1, (os.cpu_count() or 1) // jobs)
-    specs = [
+) -> list[RunSpec]:
+    """Every agent x seed of ``exp`` as a :class:`RunSpec`, seed-major (all agents' seed 0 first)."""
+    return [
         RunSpec(
             agent=agent,
             seed=seed,
@@ -305,10 +349,48 @@ def run_experiment(
         for seed in range(seeds)
         for agent in exp.agents
     ]
+
+
+def run_experiment(
+    exp: ExperimentConfig,
+    out: str | os.PathLike,
+    seeds: int | None = None,
+    timesteps: int | None = None,
+    jobs: int | None = None,
+    zoo_dir: str | os.PathLike = DEFAULT_ZOO_DIR,
+    reuse: Sequence[str | os.PathLike] = (),
+    device: str = "cpu",
+    log: Callable[[str], None] = print,
+    launcher: Launcher | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) every agent x seed of ``exp`` and write the learning curves and summary.
+
+    Runs are ordered seed-major (all agents' seed 0 first), so an interrupted experiment has balanced seeds.
+
+    :param exp: the experiment.
+    :param out: output folder.
+    :param seeds: number of seeds (default ``exp.seeds``), seeds are ``0 .. seeds - 1``.
+    :param timesteps: budget of every run (default: the agent's ``timesteps``, else ``exp.timesteps``).
+    :param jobs: parallel processes of the default :class:`ProcessLauncher` (default ``min(2, cpu count)``);
+        1 runs in this process. Ignored when ``launcher`` is given.
+    :param zoo_dir: folder of the zoo hyperparameter files.
+    :param reuse: other experiments' output folders whose finished identical runs are copied.
+    :param device: torch device of the models.
+    :param log: progress messages.
+    :param launcher: where the runs run (default: ``ProcessLauncher(jobs)``), e.g. a
+        :class:`~sb3_pointcloud.experiments.cluster.SubmititLauncher` on Slurm.
+    :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "summary": ...}``.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = exp.seeds if seeds is None else seeds
+    launcher = ProcessLauncher(jobs) if launcher is None else launcher
+    threads = launcher.threads_per_run()
+    specs = plan_runs(exp, out, seeds, timesteps, zoo_dir, threads, device)
     status: dict[str, list[str]] = {"ran": [], "skipped": [], "reused": [], "failed": []}
     todo = []
     for spec in specs:
-        name = f"{spec.agent.label} seed {spec.seed}"
+        name = run_name(spec)
         if is_done(spec.path):
             done = read_done(spec.path)
             if done.get("timesteps") != spec.timesteps:
@@ -323,7 +405,7 @@ def run_experiment(
     start = time.perf_counter()
 
     def finished(spec: RunSpec, result: dict[str, Any] | None, error: str | None) -> None:
-        name = f"{spec.agent.label} seed {spec.seed}"
+        name = run_name(spec)
         if error is not None:
             status["failed"].append(name)
             log(f"  FAILED {name}:\n{error}")
@@ -336,23 +418,7 @@ def run_experiment(
                 f"return {result['final_train_return']:.2f}{extra} [{time.perf_counter() - start:.0f} s]"
             )
 
-    if jobs == 1 or len(todo) <= 1:
-        for spec in todo:
-            try:
-                finished(spec, execute(spec), None)
-            except Exception:
-                finished(spec, None, traceback.format_exc())
-    else:
-        # a fresh process per run: no GL context, thread setting or memory carried over between runs
-        with ProcessPoolExecutor(
-            max_workers=jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1
-        ) as pool:
-            futures = {pool.submit(execute, spec): spec for spec in todo}
-            for future in as_completed(futures):
-                try:
-                    finished(futures[future], future.result(), None)
-                except Exception:
-                    finished(futures[future], None, traceback.format_exc())
+    launcher.launch(todo, out, finished)
     summary = summarize(exp, out, seeds)
     return {**status, "summary": summary}
 

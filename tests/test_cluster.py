@@ -1,0 +1,252 @@
+"""The experiment runner on a real one-node Slurm (submitit), and on submitit's local executor.
+
+The Slurm is started here (:class:`~sb3_pointcloud.experiments.slurm.LocalSlurmCluster`: munged, slurmctld
+and slurmd of Debian's slurm-wlm, installed by scripts/setup.sh). The fault test cancels one job and kills
+the worker process of another in the middle of their runs, then kills the launcher itself, and checks that
+the grid resumed with ``--resume`` gives the summary of an uninterrupted grid.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from test_experiments import ZOO_YAML, fast_experiment
+
+from sb3_pointcloud.experiments.__main__ import main
+from sb3_pointcloud.experiments.cluster import (
+    JOBS_DIR,
+    ClusterResources,
+    SubmititLauncher,
+    format_status,
+    grid_status,
+    read_jobs,
+)
+from sb3_pointcloud.experiments.runner import DONE, MONITOR, run_experiment
+from sb3_pointcloud.experiments.slurm import LocalSlurmCluster
+
+needs_slurm = pytest.mark.skipif(
+    bool(LocalSlurmCluster.missing_binaries()) or os.geteuid() != 0,
+    reason=f"needs root and Slurm (missing: {LocalSlurmCluster.missing_binaries()}; see scripts/setup.sh)",
+)
+
+#: 4 Reacher3D runs (2 agents x 2 seeds) of ~300 steps, 200 of them with gradient steps.
+REACHER_GRID = [
+    "reacher3d",
+    "--agents",
+    "SAC PointNet,DrQ PointNet",
+    "--seeds",
+    "2",
+    "--timesteps",
+    "300",
+    "--eval-episodes",
+    "2",
+    "--hp",
+    "learning_starts=100",
+    "--cluster",
+    "slurm",
+    "--poll",
+    "0.5",
+    "--time-limit",
+    "15",
+]
+TIMING = ("wall_s", "steps_per_s")
+
+
+@pytest.fixture(scope="module")
+def slurm(tmp_path_factory):
+    before = os.environ.get("SLURM_CONF")
+    cluster = LocalSlurmCluster(tmp_path_factory.mktemp("slurm"), cpus=2).start()
+    yield cluster
+    cluster.stop()
+    if before is None:
+        os.environ.pop("SLURM_CONF", None)
+    else:
+        os.environ["SLURM_CONF"] = before
+
+
+@pytest.fixture
+def zoo_dir(tmp_path):
+    d = tmp_path / "zoo"
+    d.mkdir()
+    (d / "fast.yml").write_text(ZOO_YAML)
+    return d
+
+
+def wait_for(condition: Callable[[], object], what: str, timeout: float = 180.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(0.2)
+
+
+def jobs_of(out: Path, agent: str, seed: int) -> list[dict]:
+    return read_jobs(out / JOBS_DIR / agent / f"seed_{seed}")
+
+
+def training(run: Path) -> bool:
+    """The run is in the middle of training: its monitor has episodes, its marker is not written."""
+    monitor = run / MONITOR
+    return monitor.exists() and len(monitor.read_text().splitlines()) >= 3 and not (run / DONE).exists()
+
+
+def worker_pid(jobs_folder: Path) -> int | None:
+    """Pid of the python process that runs the current job of ``jobs_folder`` (not srun's)."""
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"submitit.core._submit" in argv and str(jobs_folder).encode() in argv and b"python" in argv[0]:
+            return int(proc.name)
+    return None
+
+
+def rows_without_timing(out: Path) -> dict:
+    summary = json.loads((out / "summary.json").read_text())
+    rows = {label: {k: v for k, v in r.items() if k not in TIMING} for label, r in summary["rows"].items()}
+    return {"rows": rows, "references": summary["references"]}
+
+
+def test_bad_resources_and_names():
+    with pytest.raises(ValueError, match="cpus per run"):
+        ClusterResources(cpus=0)
+    with pytest.raises(ValueError, match="time limit"):
+        ClusterResources(time_limit_min=0)
+    with pytest.raises(ValueError, match="cluster must be one of"):
+        SubmititLauncher("pbs")
+    with pytest.raises(ValueError, match="max_retries"):
+        SubmititLauncher("local", max_retries=-1)
+    with pytest.raises(ValueError, match="cpus must be"):
+        LocalSlurmCluster("/tmp/unused", cpus=0)
+    with pytest.raises(SystemExit):
+        main(["reacher3d", "--resume"])  # --resume without --cluster
+
+
+def test_submitit_local_executor(tmp_path, zoo_dir):
+    exp, out = fast_experiment(), tmp_path / "out"
+    launcher = SubmititLauncher("local", poll_s=0.2, max_in_flight=1, progress=False)
+    status = run_experiment(exp, out, zoo_dir=zoo_dir, launcher=launcher, log=lambda _: None)
+    assert sorted(status["ran"]) == ["Fast SAC seed 0", "Fast SAC seed 1"] and not status["failed"]
+    rows = grid_status(exp, out, 2, launcher)
+    assert [r["state"] for r in rows] == ["done", "done"] and all(r["attempts"] == 1 for r in rows)
+    for row in rows:
+        assert Path(row["log"]).exists()
+    assert "| Fast SAC | 2 | 200 |" in (out / "summary.md").read_text()
+
+
+@needs_slurm
+def test_slurm_resources_logs_status_and_failures(slurm, tmp_path, zoo_dir, capsys):
+    exp, out = fast_experiment(), tmp_path / "out"
+    launcher = SubmititLauncher(
+        "slurm", ClusterResources(cpus=1, time_limit_min=5, partition="debug"), poll_s=0.5, progress=False
+    )
+    status = run_experiment(exp, out, zoo_dir=zoo_dir, launcher=launcher, log=lambda _: None)
+    assert sorted(status["ran"]) == ["Fast SAC seed 0", "Fast SAC seed 1"] and not status["failed"]
+    for seed in (0, 1):
+        (record,) = jobs_of(out, "fast-sac", seed)
+        folder = out / JOBS_DIR / "fast-sac" / f"seed_{seed}"
+        script = (folder / f"{record['job_id']}_submission.sh").read_text()
+        for option in (
+            "--cpus-per-task=1",
+            "--time=5",
+            "--partition=debug",
+            f"--job-name=out/fast-sac/seed_{seed}",
+        ):
+            assert f"#SBATCH {option}" in script
+        assert "Job completed successfully" in (folder / f"{record['job_id']}_0_log.out").read_text()
+    rows = grid_status(exp, out, 2, launcher)
+    assert [r["state"] for r in rows] == ["done", "done"]
+    assert format_status(rows).endswith("2 runs: 2 done")
+
+    # finished runs are not resubmitted; an identical finished run elsewhere is reused, not submitted
+    status = run_experiment(exp, out, zoo_dir=zoo_dir, launcher=launcher, log=lambda _: None)
+    assert status["ran"] == [] and len(status["skipped"]) == 2 and len(jobs_of(out, "fast-sac", 0)) == 1
+    status = run_experiment(exp, tmp_path / "b", zoo_dir=zoo_dir, reuse=[out], launcher=launcher)
+    assert len(status["reused"]) == 2 and not (tmp_path / "b" / JOBS_DIR).exists()
+
+    # a run that raises is failed once (not resubmitted), with its traceback and log
+    exp.agents[0].env_id = "NoSuchEnv-v0"
+    exp.seeds = 1
+    messages: list[str] = []
+    status = run_experiment(exp, tmp_path / "bad", zoo_dir=zoo_dir, launcher=launcher, log=messages.append)
+    assert status["failed"] == ["Fast SAC seed 0"] and len(jobs_of(tmp_path / "bad", "fast-sac", 0)) == 1
+    assert any("NoSuchEnv-v0" in m and "_0_log.out" in m for m in messages)
+    assert [r["state"] for r in grid_status(exp, tmp_path / "bad", 1, launcher)] == ["failed"]
+
+    # resources the cluster does not have: sbatch's refusal, not a silent wait
+    gpu = SubmititLauncher("slurm", ClusterResources(gpus=1), poll_s=0.5, progress=False)
+    with pytest.raises(ValueError, match=r"refused the job of Fast SAC seed 0 .*gpus=1.*gres"):
+        run_experiment(fast_experiment(), tmp_path / "gpu", zoo_dir=zoo_dir, launcher=gpu, log=lambda _: None)
+
+
+@pytest.mark.slow
+@needs_slurm
+def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
+    """Cancel a job and kill a worker mid-run, kill the launcher, ``--resume``: the uninterrupted summary."""
+    ref, out = tmp_path / "reference", tmp_path / "faulty"
+    assert main([*REACHER_GRID, "--out", str(ref)]) == 0
+    for agent in ("sac-pointnet", "drq-pointnet"):
+        assert [len(jobs_of(ref, agent, s)) for s in (0, 1)] == [1, 1]
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "sb3_pointcloud.experiments", *REACHER_GRID, "--out", str(out)]
+    launcher = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        # 1. cancel the job of SAC seed 0 in the middle of its run
+        wait_for(lambda: training(out / "sac-pointnet" / "seed_0"), "SAC PointNet seed 0 to train")
+        first = jobs_of(out, "sac-pointnet", 0)[0]["job_id"]
+        subprocess.run(["scancel", first], check=True)
+        # 2. kill the worker process of SAC seed 1 in the middle of its run
+        wait_for(lambda: training(out / "sac-pointnet" / "seed_1"), "SAC PointNet seed 1 to train")
+        pid = worker_pid(out / JOBS_DIR / "sac-pointnet" / "seed_1")
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        # both are resubmitted by the launcher
+        wait_for(lambda: len(jobs_of(out, "sac-pointnet", 0)) == 2, "SAC seed 0 resubmitted")
+        wait_for(lambda: len(jobs_of(out, "sac-pointnet", 1)) == 2, "SAC seed 1 resubmitted")
+        # 3. kill the launcher once DrQ seed 0 is done; its other jobs go on
+        wait_for(lambda: (out / "drq-pointnet" / "seed_0" / DONE).exists(), "DrQ PointNet seed 0 done")
+        launcher.kill()
+        launcher.wait()
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    done_before = (out / "drq-pointnet" / "seed_0" / DONE).stat().st_mtime_ns
+    attempts = {(a, s): len(jobs_of(out, a, s)) for a in ("sac-pointnet", "drq-pointnet") for s in (0, 1)}
+    states = {r["run"]: r["state"] for r in grid_status(get_grid(), out, 2)}
+    assert states["DrQ PointNet seed 0"] == "done" and {"running", "pending"} & set(states.values()), states
+
+    capsys.readouterr()
+    assert main([*REACHER_GRID, "--out", str(out), "--status"]) == 0
+    assert "4 runs:" in capsys.readouterr().out
+    # without --resume the live jobs are not doubled: a clear refusal
+    assert main([*REACHER_GRID, "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main([*REACHER_GRID, "--out", str(out), "--resume"]) == 0
+
+    # the cancelled and killed runs were redone, nothing else was: same jobs, same finished markers
+    assert attempts == {(a, s): len(jobs_of(out, a, s)) for a, s in attempts}
+    assert attempts[("sac-pointnet", 0)] == attempts[("sac-pointnet", 1)] == 2
+    assert attempts[("drq-pointnet", 0)] == attempts[("drq-pointnet", 1)] == 1
+    assert (out / "drq-pointnet" / "seed_0" / DONE).stat().st_mtime_ns == done_before
+    assert all(r["state"] == "done" for r in grid_status(get_grid(), out, 2))
+    assert (out / "learning_curves.png").stat().st_size > 1000
+    assert rows_without_timing(out) == rows_without_timing(ref)
+
+
+def get_grid():
+    """The experiment of :data:`REACHER_GRID` (for :func:`grid_status`)."""
+    from sb3_pointcloud.experiments import get_experiment
+
+    exp = get_experiment("reacher3d")
+    exp.agents = [a for a in exp.agents if a.label in ("SAC PointNet", "DrQ PointNet")]
+    return exp
