@@ -11,11 +11,11 @@ Defaults (:func:`dmc_suite_processor`, :func:`suite_action_repeat`):
   10 m clip, ground = ``z < min z + 0.008``, the task's agent target and a third of it on the ground,
   ``camera_xy`` frame; PlaNet action repeat), so ``make_dmc_suite("cheetah", "run")`` observes what
   ``sb3_pointcloud/dmc-cheetah-run-v0`` does.
-- Every other task: 10 m clip; **ground = the points of plane and height-field geoms** (from the
-  segmentation, so a floor out of view, a floor below the lowest point or a tilted camera cannot turn
-  agent points into ground); 256 agent points and 85 on the ground; ``camera_xy`` when camera 0 tracks
-  the agent (hopper, humanoid, quadruped, ...), else ``world``; action repeat 2 (DrQ-v2's value for
-  every DMC task).
+- Every other task: 10 m clip (manipulator, stacker: 20 m, :data:`MAX_DISTANCE`); **ground = the points
+  of upward planes and height fields** (from the segmentation, so a floor out of view, a floor below the
+  lowest point or a tilted camera cannot turn agent points into ground); 256 agent points and 85 on the
+  ground; ``camera_xy`` when the camera tracks the agent (hopper, humanoid, quadruped, ...), else
+  ``world``; camera 0 (quadruped: camera 2) and action repeat 2, DrQ-v2's choices for every DMC task.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 
 from sb3_pointcloud.envs.mujoco_scene import (
+    DEFAULT_MAX_DISTANCE,
     CameraSpec,
     MujocoCameraFrames,
     camera_list,
@@ -39,6 +40,10 @@ from sb3_pointcloud.pointcloud.processing import PointCloudProcessor
 
 #: Action repeat of the non-PlaNet tasks (DrQ-v2 uses 2 on every DMC task).
 DEFAULT_ACTION_REPEAT = 2
+#: Default camera per domain where it is not camera 0 (DrQ-v2's choice: quadruped's camera 0 is 17 m away).
+DEFAULT_CAMERA = {"quadruped": 2}
+#: Distance clip per domain where 10 m would drop everything: these cameras are 16 m away (fovy 4°).
+MAX_DISTANCE = {"manipulator": 20.0, "stacker": 20.0}
 
 
 def suite_tasks() -> list[tuple[str, str]]:
@@ -90,7 +95,7 @@ def dmc_suite_processor(
         return dmc_processor(domain, task, frame or "camera_xy", num_points)
     model = env.unwrapped.physics.model.ptr  # type: ignore[attr-defined]
     frame = frame or ("camera_xy" if is_tracking(model, camera) else "world")
-    return default_mujoco_processor(model, num_points, frame)
+    return default_mujoco_processor(model, num_points, frame, MAX_DISTANCE.get(domain, DEFAULT_MAX_DISTANCE))
 
 
 def make_dmc_suite(
@@ -115,7 +120,7 @@ def make_dmc_suite(
 
     :param domain: dm_control domain.
     :param task: task of the domain.
-    :param cameras: cameras of the domain's model (``None``: ``[0]``, the PlaNet camera).
+    :param cameras: cameras of the domain's model (``None``: camera 0, the PlaNet camera; quadruped: 2).
     :param processor: post-processing (``None``: :func:`dmc_suite_processor`).
     :param obs_mode: ``"pointcloud"``, ``"rgb"``, ``"rgbd"`` (first camera) or ``"state"``.
     :param num_points: agent points of the default processor.
@@ -138,7 +143,7 @@ def make_dmc_suite(
         raise ValueError("num_points and frame configure the default processor; set them on yours instead")
     repeat = suite_action_repeat(domain, task) if action_repeat is None else action_repeat
     env: gym.Env = DMCEnv(domain, task, obs_mode="state", action_repeat=repeat, **env_kwargs)
-    cameras = camera_list(cameras, [0])
+    cameras = camera_list(cameras, [DEFAULT_CAMERA.get(domain, 0)])
     if obs_mode == "pointcloud" and processor is None:
         processor = dmc_suite_processor(env, domain, task, cameras[0], num_points, frame)
     seg = needs_segmentation(processor) if segmentation is None else segmentation

@@ -14,8 +14,8 @@ Gymnasium's ``"track"``, whose pose is read from ``MjData`` every step), or view
 Several cameras are fused in world coordinates (:mod:`sb3_pointcloud.pointcloud.fusion`).
 
 Segmentation: each frame carries the geom id of every pixel (``-1``: nothing / not a geom), so groups can be
-named by geom or body (:func:`segmentation_groups`); :func:`ground_geoms` finds the floor (plane and
-height-field geoms). The skybox is not drawn by default: it would get a finite depth near the far plane.
+named by geom or body (:func:`segmentation_groups`); :func:`ground_geoms` finds the floor (upward-facing
+planes and height fields). The skybox is not drawn by default: it would get a finite depth near the far plane.
 """
 
 from __future__ import annotations
@@ -205,12 +205,19 @@ def subtree_geoms(model: mujoco.MjModel, body: str | int) -> np.ndarray:
     return np.flatnonzero(in_tree[np.asarray(model.geom_bodyid)])
 
 
-def ground_geoms(model: mujoco.MjModel) -> np.ndarray:
-    """Ids of the plane and height-field geoms (floors, terrain)."""
+def ground_geoms(model: mujoco.MjModel, max_tilt: float = 30.0) -> np.ndarray:
+    """Ids of the floor and terrain geoms: height fields, and planes facing up (normal within
+    ``max_tilt`` degrees of +z, so the vertical plane walls of an arena are not ground), all fixed to the
+    world."""
     import mujoco
 
-    kinds = [int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD)]
-    return np.flatnonzero(np.isin(np.asarray(model.geom_type), kinds))
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)  # geom orientations at qpos0
+    normal_z = np.asarray(data.geom_xmat).reshape(-1, 9)[:, 8]  # world z of each geom's z axis
+    kind = np.asarray(model.geom_type)
+    static = np.asarray(model.body_weldid)[np.asarray(model.geom_bodyid)] == 0
+    floor = (kind == mujoco.mjtGeom.mjGEOM_PLANE) & (normal_z >= np.cos(np.deg2rad(max_tilt)))
+    return np.flatnonzero(static & (floor | (kind == mujoco.mjtGeom.mjGEOM_HFIELD)))
 
 
 def _names(value: str | Iterable[str]) -> list[str]:
@@ -250,9 +257,10 @@ def default_mujoco_processor(
     max_distance: float = DEFAULT_MAX_DISTANCE,
 ) -> PointCloudProcessor:
     """The default post-processing of a MuJoCo scene, the paper's DMC recipe with an exact ground: drop
-    points farther than ``max_distance`` from their camera, label the points of plane / height-field geoms
-    ``ground`` (segmentation, so it also works where the floor is out of view) and all others ``agent``,
-    then sample ``num_points`` agent points and a third of that on the ground.
+    points farther than ``max_distance`` from their camera, label the points of :func:`ground_geoms`
+    (upward-facing planes, height fields) ``ground`` by segmentation, so it also works where the floor is
+    out of view, and all others ``agent``, then sample ``num_points`` agent points and a third of that
+    on the ground.
 
     :param model: the scene.
     :param num_points: agent points (``None``: 256); the ground gets ``num_points // 3``.
@@ -312,7 +320,7 @@ class MujocoCameraRig:
     :param height: image height in pixels.
     :param segmentation: also render geom ids (a second render pass per camera).
     :param render_kwargs: passed to every ``MujocoCamera`` (``shadows``, ``reflections``, ``skybox``,
-        ``shadow_size``); default: no skybox, 1024² shadow map (as on DMC).
+        ``shadow_size``); default: no skybox, a 256² shadow map (as DMCEnv).
     """
 
     def __init__(
@@ -327,7 +335,7 @@ class MujocoCameraRig:
         cameras = camera_list(cameras, ())
         if not (width >= 1 and height >= 1):
             raise ValueError(f"Image size must be positive, got {width}x{height}")
-        options = {"skybox": False, "shadow_size": 1024, **render_kwargs}
+        options = {"skybox": False, "shadow_size": 256, **render_kwargs}
         self.model = model
         self.cameras = [
             MujocoCamera(
@@ -348,7 +356,7 @@ class MujocoCameraRig:
             camera.close()
 
 
-class MujocoCameraFrames(gym.Wrapper):
+class MujocoCameraFrames(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Give a MuJoCo env ``render_camera_frames()``: RGB-D (+ geom-id) frames of the given cameras.
 
     Frames are rendered on demand and cached until the next ``reset`` / ``step``; observations, rewards
@@ -373,6 +381,9 @@ class MujocoCameraFrames(gym.Wrapper):
         segmentation: bool = True,
         **render_kwargs: Any,
     ):
+        gym.utils.RecordConstructorArgs.__init__(
+            self, cameras=cameras, width=width, height=height, segmentation=segmentation, **render_kwargs
+        )
         super().__init__(env)
         model, self._data = mujoco_model_data(env)
         self.camera_specs = camera_list(cameras, default_cameras(model))
@@ -398,7 +409,7 @@ class MujocoCameraFrames(gym.Wrapper):
         super().close()
 
 
-class CameraImageObservation(gym.ObservationWrapper):
+class CameraImageObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """``rgb`` / ``rgbd`` observations (uint8, channels last) of the first camera of a
     :class:`MujocoCameraFrames` env.
 
@@ -417,6 +428,9 @@ class CameraImageObservation(gym.ObservationWrapper):
         height: int,
         depth_range: tuple[float, float] = (0.0, DEFAULT_MAX_DISTANCE),
     ):
+        gym.utils.RecordConstructorArgs.__init__(
+            self, obs_mode=obs_mode, width=width, height=height, depth_range=depth_range
+        )
         super().__init__(env)
         self.obs_mode, self.depth_range = obs_mode, depth_range
         self.observation_space = image_space(obs_mode, height, width)
@@ -452,7 +466,8 @@ def make_pointcloud_env(
 
     :param env: a Gymnasium id (made with ``gym.make(env, **env_kwargs)``), a ``(domain, task)`` of the
         dm_control suite (:func:`~sb3_pointcloud.envs.dmc_suite.make_dmc_suite`) or a MuJoCo env.
-    :param cameras: :data:`CameraSpec` list (``None``: :func:`default_cameras`; dm_control: camera 0).
+    :param cameras: :data:`CameraSpec` list (``None``: :func:`default_cameras`; dm_control: see
+        :func:`~sb3_pointcloud.envs.dmc_suite.make_dmc_suite`).
     :param processor: the post-processing (``None``: :func:`default_mujoco_processor`; dm_control: see
         :func:`~sb3_pointcloud.envs.dmc_suite.dmc_suite_processor`).
     :param obs_mode: ``"pointcloud"``, ``"rgb"`` / ``"rgbd"`` (first camera) or ``"state"`` (the env's

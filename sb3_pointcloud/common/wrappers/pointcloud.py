@@ -35,7 +35,7 @@ class CameraFrameSource(Protocol):
     def render_camera_frames(self) -> list[CameraFrame]: ...
 
 
-class PointCloudObservation(gym.Wrapper):
+class PointCloudObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Replace the observation by the processed point cloud of the env's cameras.
 
     The observation space is a float32 :class:`~sb3_pointcloud.pointcloud.PointCloudBox` ``(N, C)`` whose
@@ -52,6 +52,8 @@ class PointCloudObservation(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, processor: PointCloudProcessor, include_state: bool = False):
+        # Recorded so that env.spec can rebuild a wrapped env (Gymnasium's checker, env.spec.make()).
+        gym.utils.RecordConstructorArgs.__init__(self, processor=processor, include_state=include_state)
         super().__init__(env)
         try:
             self._render_frames = env.get_wrapper_attr("render_camera_frames")
@@ -142,7 +144,7 @@ class PointCloudSequenceObservation(PointCloudObservation):
         return stack_frames([self._process(frames, info).points for frames in self._render_sequence()])
 
 
-class PointCloudFrameStack(gym.Wrapper):
+class PointCloudFrameStack(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Stack the last ``num_frames`` clouds along the points axis with one-hot frame ids
     (``(k * N, C + k)``, oldest first). Use this rather than SB3's ``VecFrameStack``, which would
     concatenate the channels of unrelated points. In a ``Dict`` observation only ``"points"`` is
@@ -153,6 +155,7 @@ class PointCloudFrameStack(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, num_frames: int):
+        gym.utils.RecordConstructorArgs.__init__(self, num_frames=num_frames)
         super().__init__(env)
         layout = get_layout(env.observation_space)
         if layout is None:
