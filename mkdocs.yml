@@ -23,6 +23,7 @@ nav:
   - Observation pipeline: pipeline.md
   - Algorithms: algorithms.md
   - Environments: envs.md
+  - Your own env: your_own_env.md
   - ManiSkill3: maniskill.md
   - RL Zoo and Optuna: zoo.md
   - Visualisation: visualization.md

@@ -31,9 +31,9 @@ from sb3_pointcloud.envs.obs_modes import OBS_MODES
 
 NAMESPACE = "sb3_pointcloud"
 
-#: Gymnasium id -> agent points of the default processor (random-policy means before sampling, from the
-#: ``track`` camera at 84x84: HalfCheetah 295, Hopper 212, Walker2d 222, Ant 730, Humanoid 174,
-#: HumanoidStandup 275, Swimmer 355).
+#: Gymnasium id -> agent points of the default processor (mean robot points per frame before sampling,
+#: 2 random-policy episodes of 200 steps, ``track`` camera at 84x84: HalfCheetah 296, Hopper 215,
+#: Walker2d 229, Ant 737, Humanoid 175, HumanoidStandup 297, Swimmer 340).
 GYM_MUJOCO_TASKS: dict[str, int] = {
     "HalfCheetah-v5": 256,
     "Hopper-v5": 192,
