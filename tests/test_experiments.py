@@ -219,3 +219,29 @@ def test_downsampling_env_split():
     assert obs.shape == (3 * 512, 6 + 3) and env.observation_space.shape == (3 * 512, 6 + 3)
     assert env.get_wrapper_attr("processor").sampler.targets == {"agent": 128, "ground": 384}
     env.close()
+
+
+def test_temporal_experiments_cover_the_encoders_and_frame_counts():
+    from sb3_pointcloud.experiments.runner import make_env
+
+    exp = EXPERIMENTS["temporal"]
+    frames = {}
+    for agent in exp.agents:
+        hp, _, _ = agent_hyperparams(agent)
+        encoder = hp["policy_kwargs"].get("features_extractor_class")
+        if agent.env_id.startswith("sb3_pointcloud/MovingReacher3D"):
+            frames.setdefault(encoder, set()).add(agent.env_kwargs["frame_stack"])
+    assert frames == {
+        "cnn": {1, 2},
+        "pointnet": {1, 2, 3},
+        "pointnet_late": {1, 2, 3},
+        "pointnet_motion": {1, 2, 3},
+    }
+    assert "sb3_pointcloud.envs.moving_reacher3d:reference_returns" == exp.extra["reference_returns"]
+    # the multi-step task builds (cartpole-balance is not a registered id) and stacks 3 frames
+    agent = EXPERIMENTS["temporal-cartpole-balance"].agents[1]
+    env = make_env(agent.env_id, agent_hyperparams(agent)[1]["env_kwargs"])
+    assert env.observation_space.layout.frame_stack == 3 and env.observation_space.shape == (3 * (96 + 32), 9)
+    env.close()
+    for task in ("cheetah-run", "walker-walk"):
+        assert EXPERIMENTS[f"temporal-{task}"].gpu_sized

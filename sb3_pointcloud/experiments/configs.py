@@ -261,6 +261,10 @@ def _temporal_agents() -> list[AgentConfig]:
 
 
 # ----------------------------------------------------------------------------------------------- DMC
+#: Where the paper finds point clouds trailing images and blames frame stacking
+TEMPORAL_DMC_TASKS = (("cheetah", "run"), ("walker", "walk"))
+
+
 def dmc_agent(
     label: str, domain: str, task: str, obs_mode: str, augment: bool, **env_kwargs: Any
 ) -> AgentConfig:
@@ -318,6 +322,60 @@ def _frame_stack_agents() -> list[AgentConfig]:
                 agent = dmc_agent(label, domain, task, obs_mode, augment=False, frame_stack=k)
                 agent.timesteps = _dmc_budget(domain, task)
                 agents.append(agent)
+    return agents
+
+
+#: A multi-step task whose velocities must be read from the frames (the observation is the cloud alone),
+#: sized for the 2-core CPU: 20k agent steps, smaller networks and batch (the CPU deviations below)
+MULTISTEP_TASK = ("cartpole", "balance")
+MULTISTEP_TIMESTEPS = 20_000
+MULTISTEP_ENV_KWARGS: dict[str, Any] = dict(action_repeat=8, num_points=96)
+MULTISTEP_CPU_OVERRIDES: dict[str, Any] = dict(
+    batch_size=64,
+    buffer_size=MULTISTEP_TIMESTEPS,
+    policy_kwargs=dict(features_extractor_kwargs=dict(mlp_dims=[32, 64, 128]), net_arch=[256, 256]),
+)
+
+
+def _multistep_agents() -> list[AgentConfig]:
+    """DrQ one-hot PointNet with 1 and 3 frames, the temporal encoders with 3, on cartpole-balance."""
+    agents = []
+    for name, encoder in TEMPORAL_ENCODERS.items():
+        for k in (1, 3) if encoder == "pointnet" else (3,):
+            frames = f"{k} frame{'s' if k > 1 else ''}"
+            agent = dmc_agent(
+                f"DrQ {name} {frames}",
+                *MULTISTEP_TASK,
+                "pointcloud",
+                True,
+                frame_stack=k,
+                **MULTISTEP_ENV_KWARGS,
+            )
+            agent.env_id, agent.hyperparams_key = "sb3_pointcloud.envs.dmc:make_dmc", "default"
+            agent.env_kwargs = dict(domain=MULTISTEP_TASK[0], task=MULTISTEP_TASK[1], **agent.env_kwargs)
+            overrides = dict(policy_kwargs=dict(features_extractor_class=encoder))
+            agent.overrides = merge_overrides(
+                merge_overrides(agent.overrides, MULTISTEP_CPU_OVERRIDES), overrides
+            )
+            agents.append(agent)
+    return agents
+
+
+def _temporal_dmc_agents(domain: str, task: str) -> list[AgentConfig]:
+    """DrQ RGB CNN and one-hot PointNet with 1 and 2 frames, late-fusion and motion PointNet with 2."""
+    agents = []
+    for k in (1, 2):
+        frames = f"{k} frame{'s' if k > 1 else ''}"
+        agents.append(dmc_agent(f"DrQ CNN RGB {frames}", domain, task, "rgb", augment=True, frame_stack=k))
+        agents.append(
+            dmc_agent(f"DrQ PointNet one-hot {frames}", domain, task, "pointcloud", True, frame_stack=k)
+        )
+    for name, encoder in list(TEMPORAL_ENCODERS.items())[1:]:
+        agent = dmc_agent(f"DrQ {name} 2 frames", domain, task, "pointcloud", augment=True, frame_stack=2)
+        agent.overrides = merge_overrides(
+            agent.overrides, dict(policy_kwargs=dict(features_extractor_class=encoder))
+        )
+        agents.append(agent)
     return agents
 
 
@@ -486,6 +544,33 @@ def _experiments() -> dict[str, ExperimentConfig]:
                 ],
                 timesteps=steps,
                 paper_timesteps=steps,
+                normalize=(0.0, 1000.0),
+                ylabel="normalised return (return / 1000)",
+                gpu_sized=True,
+                eval_episodes=10,
+            )
+        )
+    exps.append(
+        ExperimentConfig(
+            name="temporal-cartpole-balance",
+            description="A multi-step velocity task on the CPU: cartpole-balance from point clouds alone, "
+            "1 vs 3 frames for one-hot PointNet and 3 for the temporal encoders (CPU-sized networks).",
+            agents=_multistep_agents(),
+            timesteps=MULTISTEP_TIMESTEPS,
+            normalize=(0.0, 1000.0),
+            ylabel="normalised return (return / 1000)",
+            eval_episodes=5,
+        )
+    )
+    for domain, task in TEMPORAL_DMC_TASKS:
+        exps.append(
+            ExperimentConfig(
+                name=f"temporal-{domain}-{task}",
+                description=f"{domain}-{task} at the paper's budget: 1 vs 2 frames for the DrQ RGB CNN and "
+                "one-hot PointNet (the paper's multi-frame comparison), the temporal encoders with 2.",
+                agents=_temporal_dmc_agents(domain, task),
+                timesteps=_dmc_budget(domain, task),
+                paper_timesteps=_dmc_budget(domain, task),
                 normalize=(0.0, 1000.0),
                 ylabel="normalised return (return / 1000)",
                 gpu_sized=True,
