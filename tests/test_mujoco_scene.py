@@ -259,6 +259,17 @@ def test_clear_errors():
         make_pointcloud_env("HalfCheetah-v5", cameras=[FreeCamera(track_body="tail")])
     with pytest.raises(ValueError, match="num_points=64 only applies"):
         gym.make("sb3_pointcloud/Hopper-v5", obs_mode="rgb", num_points=64)
+    from sb3_pointcloud.envs.rendering import MujocoCamera
+
+    model = mujoco.MjModel.from_xml_string(SPHERE)
+    fixed = mujoco.MjvCamera()  # type mjCAMERA_FREE by default
+    fixed.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    with pytest.raises(ValueError, match="mjCAMERA_FREE or mjCAMERA_TRACKING"):
+        MujocoCamera(model, fixed)
+    ortho = FreeCamera().to_mjv(model)
+    ortho.orthographic = 1
+    with pytest.raises(NotImplementedError, match="perspective"):
+        MujocoCamera(model, ortho)
 
 
 def test_obs_modes_and_include_state():

@@ -509,9 +509,15 @@ def make_pointcloud_env(
         raise ValueError("num_points and frame configure the default processor; set them on yours instead")
     if isinstance(env, str):
         env = gym.make(env, **env_kwargs)
+        try:
+            model, _ = mujoco_model_data(env)
+        except ValueError:
+            env.close()  # made here: not the caller's to close
+            raise
     elif env_kwargs:
         raise ValueError(f"env_kwargs {sorted(env_kwargs)} need an env id, not an env instance")
-    model, _ = mujoco_model_data(env)
+    else:
+        model, _ = mujoco_model_data(env)
     cameras = camera_list(cameras, default_cameras(model))
     if obs_mode == "pointcloud" and processor is None:
         frame = frame or ("camera_xy" if is_tracking(model, cameras[0]) else "world")

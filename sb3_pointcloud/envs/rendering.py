@@ -266,7 +266,7 @@ class MujocoCamera:
                 f"An MjvCamera must be of type mjCAMERA_FREE or mjCAMERA_TRACKING, got {camera.type}; "
                 "pass a model camera by id or name instead"
             )
-        if camera.orthographic or model.vis.global_.orthographic:
+        if getattr(camera, "orthographic", False) or getattr(model.vis.global_, "orthographic", False):
             raise NotImplementedError("Only perspective cameras are supported")
         if camera.type == mujoco.mjtCamera.mjCAMERA_TRACKING and not 0 <= camera.trackbodyid < model.nbody:
             raise ValueError(
