@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -162,3 +164,23 @@ def test_drq_beats_the_single_frame_reference_on_the_velocity_task(name):
         distances.append(env.step(model.predict(obs, deterministic=True)[0])[4]["distance"])
     single_frame = reference_distances(episodes=500)["single_frame"]
     assert np.mean(distances) < single_frame, (np.mean(distances), single_frame)
+
+
+def test_temporal_figure_and_gains_table(tmp_path, capsys):
+    from sb3_pointcloud.experiments.configs import EXPERIMENTS
+    from sb3_pointcloud.experiments.temporal_figure import main
+
+    rows = {}
+    for agent in EXPERIMENTS["temporal"].agents:
+        k = agent.env_kwargs.get("frame_stack", 1)
+        rows[agent.label] = {"eval_distance": [5.0 / k, 5.0 / k + 0.2]}
+    summary = {
+        "rows": rows,
+        "references": {"random policy": -21.0, "best single-frame policy": -4.1, "oracle": 0},
+    }
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    main([str(tmp_path)])
+    out = capsys.readouterr().out
+    assert (tmp_path / "frames.png").stat().st_size > 10_000
+    # every encoder's row: 5.1 m with 1 frame, 2.6 m with 2, a gain of 2.50 m
+    assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 4 and out.count("| 2.50 |") == 4

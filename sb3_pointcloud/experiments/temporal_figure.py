@@ -1,0 +1,110 @@
+"""Figure and table of the ``temporal`` experiment: final distance against the number of frames, per encoder.
+
+``python -m sb3_pointcloud.experiments.temporal_figure runs/temporal`` reads the ``summary.json`` the runner
+wrote and draws one line per encoder (mean ± std over seeds of the evaluation distance on MovingReacher3D),
+with the reference policies as horizontal lines, into ``frames.png``; it prints the table of the gains from
+1 to 2 frames that the issue's goals are about.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_pointcloud.experiments.configs import EXPERIMENTS, AgentConfig
+from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
+
+ENCODER_NAMES = {
+    "cnn": "RGB-D CNN (channel stacking)",
+    "pointnet": "PointNet one-hot (paper)",
+    "pointnet_late": "PointNet late fusion",
+    "pointnet_motion": "PointNet motion",
+}
+
+
+def _encoder(agent: AgentConfig) -> str:
+    hp, _, _ = agent_hyperparams(agent)
+    return str(hp["policy_kwargs"].get("features_extractor_class", "pointnet"))
+
+
+def distances_by_frames(
+    summary: dict[str, Any], experiment: str = "temporal"
+) -> dict[str, dict[int, list[float]]]:
+    """``{encoder: {frames: [eval distance per seed]}}`` of the MovingReacher3D agents with finished runs."""
+    table: dict[str, dict[int, list[float]]] = {}
+    for agent in EXPERIMENTS[experiment].agents:
+        row = summary["rows"].get(agent.label)
+        if "MovingReacher3D" not in agent.env_id or not row or "eval_distance" not in row:
+            continue
+        table.setdefault(_encoder(agent), {})[int(agent.env_kwargs["frame_stack"])] = list(
+            row["eval_distance"]
+        )
+    return table
+
+
+def gains_table(table: dict[str, dict[int, list[float]]]) -> str:
+    """Markdown: mean distance per frame count and the gain (reduction) from 1 to 2 frames, per encoder."""
+    frames = sorted({k for by_k in table.values() for k in by_k})
+    lines = [
+        "| encoder | "
+        + " | ".join(f"{k} frame{'s' if k > 1 else ''} (m)" for k in frames)
+        + " | gain 1 → 2 (m) |",
+        "|---|" + "---|" * (len(frames) + 1),
+    ]
+    for encoder, by_k in table.items():
+        cells = [f"{np.mean(by_k[k]):.2f} ± {np.std(by_k[k]):.2f}" if k in by_k else "-" for k in frames]
+        gain = f"{np.mean(by_k[1]) - np.mean(by_k[2]):.2f}" if 1 in by_k and 2 in by_k else "-"
+        lines.append(f"| {ENCODER_NAMES.get(encoder, encoder)} | " + " | ".join(cells) + f" | {gain} |")
+    return "\n".join(lines)
+
+
+def plot_frames(summary: dict[str, Any], path: str | Path, experiment: str = "temporal") -> Path:
+    """Distance against frames per encoder, with the reference policies; written to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = distances_by_frames(summary, experiment)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for encoder, by_k in table.items():
+        ks = sorted(by_k)
+        means = [np.mean(by_k[k]) for k in ks]
+        stds = [np.std(by_k[k]) for k in ks]
+        ax.errorbar(ks, means, yerr=stds, marker="o", capsize=3, label=ENCODER_NAMES.get(encoder, encoder))
+    for i, (name, value) in enumerate(summary.get("references", {}).items()):
+        if name.startswith("random"):
+            continue  # ~21 m, off the useful scale; in the table
+        ax.axhline(-value, color="grey", linestyle=["--", ":"][i % 2], linewidth=1, label=name)
+    ax.set_xlabel("stacked frames")
+    ax.set_xticks(sorted({k for by_k in table.values() for k in by_k}))
+    ax.set_ylabel("final distance to the goal (m), lower is better")
+    ax.set_title("MovingReacher3D: mean ± std over seeds")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description="Distance vs frames per encoder, 'temporal' experiment (reads <out>/summary.json).",
+        epilog="example: python -m sb3_pointcloud.experiments.temporal_figure runs/temporal",
+    )
+    parser.add_argument("out", help="the experiment's output folder")
+    parser.add_argument("--png", default=None, help="figure path (default <out>/frames.png)")
+    args = parser.parse_args(argv)
+    summary = json.loads((Path(args.out) / "summary.json").read_text())
+    path = plot_frames(summary, args.png or Path(args.out) / "frames.png")
+    print(gains_table(distances_by_frames(summary)))
+    print(f"figure: {path}")
+
+
+if __name__ == "__main__":
+    main()
