@@ -28,6 +28,7 @@ nav:
   - RL Zoo and Optuna: zoo.md
   - Visualisation: visualization.md
   - Results: results.md
+  - Experiments on a cluster: cluster.md
   - Troubleshooting: troubleshooting.md
   - API reference: api.md
 
