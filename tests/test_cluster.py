@@ -37,7 +37,7 @@ needs_slurm = pytest.mark.skipif(
     reason=f"needs root and Slurm (missing: {LocalSlurmCluster.missing_binaries()}; see scripts/setup.sh)",
 )
 
-#: 4 Reacher3D runs (2 agents x 2 seeds) of ~300 steps, 200 of them with gradient steps.
+#: 4 Reacher3D runs (2 agents x 2 seeds) of 250 steps, 150 of them with gradient steps.
 REACHER_GRID = [
     "reacher3d",
     "--agents",
@@ -45,7 +45,7 @@ REACHER_GRID = [
     "--seeds",
     "2",
     "--timesteps",
-    "300",
+    "250",
     "--eval-episodes",
     "2",
     "--hp",
@@ -80,9 +80,16 @@ def zoo_dir(tmp_path):
     return d
 
 
-def wait_for(condition: Callable[[], object], what: str, timeout: float = 180.0) -> None:
+def wait_for(
+    condition: Callable[[], object],
+    what: str,
+    timeout: float = 180.0,
+    launcher: subprocess.Popen | None = None,
+) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
+        if launcher is not None and launcher.poll() is not None:
+            raise AssertionError(f"the launcher exited ({launcher.returncode}) before {what}")
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
         time.sleep(0.2)
@@ -108,6 +115,15 @@ def worker_pid(jobs_folder: Path) -> int | None:
         if b"submitit.core._submit" in argv and str(jobs_folder).encode() in argv and b"python" in argv[0]:
             return int(proc.name)
     return None
+
+
+def squeue_state(job_id: str) -> str:
+    proc = subprocess.run(
+        ["squeue", "--states=all", "--noheader", "--format=%T", f"--jobs={job_id}"],
+        capture_output=True,
+        text=True,
+    )
+    return proc.stdout.strip()
 
 
 def rows_without_timing(out: Path) -> dict:
@@ -191,7 +207,8 @@ def test_slurm_resources_logs_status_and_failures(slurm, tmp_path, zoo_dir, caps
 @pytest.mark.slow
 @needs_slurm
 def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
-    """Cancel a job and kill a worker mid-run, kill the launcher, ``--resume``: the uninterrupted summary."""
+    """Cancel a job and kill a worker mid-run, kill the launcher, preempt a job: after ``--resume``, the
+    summary of the uninterrupted grid, and no finished run redone."""
     ref, out = tmp_path / "reference", tmp_path / "faulty"
     assert main([*REACHER_GRID, "--out", str(ref)]) == 0
     for agent in ("sac-pointnet", "drq-pointnet"):
@@ -202,24 +219,56 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
     launcher = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         # 1. cancel the job of SAC seed 0 in the middle of its run
-        wait_for(lambda: training(out / "sac-pointnet" / "seed_0"), "SAC PointNet seed 0 to train")
+        wait_for(
+            lambda: training(out / "sac-pointnet" / "seed_0"),
+            "SAC PointNet seed 0 to train",
+            launcher=launcher,
+        )
         first = jobs_of(out, "sac-pointnet", 0)[0]["job_id"]
         subprocess.run(["scancel", first], check=True)
         # 2. kill the worker process of SAC seed 1 in the middle of its run
-        wait_for(lambda: training(out / "sac-pointnet" / "seed_1"), "SAC PointNet seed 1 to train")
+        wait_for(
+            lambda: training(out / "sac-pointnet" / "seed_1"),
+            "SAC PointNet seed 1 to train",
+            launcher=launcher,
+        )
         pid = worker_pid(out / JOBS_DIR / "sac-pointnet" / "seed_1")
         assert pid is not None
         os.kill(pid, signal.SIGKILL)
+        killed = time.time()
         # both are resubmitted by the launcher
-        wait_for(lambda: len(jobs_of(out, "sac-pointnet", 0)) == 2, "SAC seed 0 resubmitted")
-        wait_for(lambda: len(jobs_of(out, "sac-pointnet", 1)) == 2, "SAC seed 1 resubmitted")
+        wait_for(
+            lambda: len(jobs_of(out, "sac-pointnet", 0)) == 2, "SAC seed 0 resubmitted", launcher=launcher
+        )
+        wait_for(
+            lambda: len(jobs_of(out, "sac-pointnet", 1)) == 2, "SAC seed 1 resubmitted", launcher=launcher
+        )
         # 3. kill the launcher once DrQ seed 0 is done; its other jobs go on
-        wait_for(lambda: (out / "drq-pointnet" / "seed_0" / DONE).exists(), "DrQ PointNet seed 0 done")
+        wait_for(
+            lambda: (out / "drq-pointnet" / "seed_0" / DONE).exists(),
+            "DrQ PointNet seed 0 done",
+            launcher=launcher,
+        )
         launcher.kill()
         launcher.wait()
     finally:
         if launcher.poll() is None:
             launcher.kill()
+    # 4. preempt the new job of SAC seed 1 mid-run: submitit requeues it (the same job), the run restarts
+    run = out / "sac-pointnet" / "seed_1"
+    wait_for(
+        lambda: (
+            (run / "config.json").exists()
+            and (run / "config.json").stat().st_mtime > killed
+            and training(run)
+        ),
+        "the second job of SAC PointNet seed 1 to train",
+    )
+    preempted = jobs_of(out, "sac-pointnet", 1)[-1]["job_id"]
+    subprocess.run(["scancel", "--signal=USR2", preempted], check=True)
+    wait_for(lambda: squeue_state(preempted) == "PENDING", "the preempted job to be requeued")
+    # Slurm holds a requeued job for 2 minutes (BeginTime): release it now
+    subprocess.run(["scontrol", "update", f"JobId={preempted}", "StartTime=now"], check=True)
     done_before = (out / "drq-pointnet" / "seed_0" / DONE).stat().st_mtime_ns
     attempts = {(a, s): len(jobs_of(out, a, s)) for a in ("sac-pointnet", "drq-pointnet") for s in (0, 1)}
     states = {r["run"]: r["state"] for r in grid_status(get_grid(), out, 2)}
@@ -239,6 +288,9 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
     assert attempts[("drq-pointnet", 0)] == attempts[("drq-pointnet", 1)] == 1
     assert (out / "drq-pointnet" / "seed_0" / DONE).stat().st_mtime_ns == done_before
     assert all(r["state"] == "done" for r in grid_status(get_grid(), out, 2))
+    log = (out / JOBS_DIR / "sac-pointnet" / "seed_1" / f"{preempted}_0_log.out").read_text()
+    assert "this job is preempted" in log and f"Requeued job {preempted}" in log
+    assert log.count("Job completed successfully") == 1
     assert (out / "learning_curves.png").stat().st_size > 1000
     assert rows_without_timing(out) == rows_without_timing(ref)
 
