@@ -255,6 +255,12 @@ def test_clear_errors():
         make_dmc_suite("hoper", "hop")
     with pytest.raises(ValueError, match="distance must be positive"):
         FreeCamera(distance=0.0)
+    with pytest.raises(ValueError, match=r"Unknown FreeCamera fields \['fovy'\]"):
+        make_pointcloud_env("HalfCheetah-v5", cameras=[{"distance": 3.0, "fovy": 60}])
+    dict_camera = make_pointcloud_env("HalfCheetah-v5", cameras=[{"lookat": [0, 0, 0.3], "distance": 3.0}])
+    assert dict_camera.get_wrapper_attr("camera_specs")[0] == {"lookat": [0, 0, 0.3], "distance": 3.0}
+    assert dict_camera.get_wrapper_attr("rig").cameras[0].name == "free0"
+    dict_camera.close()
     with pytest.raises(ValueError, match=r"Unknown body 'tail'"):
         make_pointcloud_env("HalfCheetah-v5", cameras=[FreeCamera(track_body="tail")])
     with pytest.raises(ValueError, match="num_points=64 only applies"):

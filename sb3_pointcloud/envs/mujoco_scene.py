@@ -77,6 +77,7 @@ class FreeCamera:
     def __post_init__(self) -> None:
         if np.shape(self.lookat) != (3,) or not np.all(np.isfinite(self.lookat)):
             raise ValueError(f"FreeCamera lookat must be 3 finite numbers, got {self.lookat}")
+        object.__setattr__(self, "lookat", tuple(float(v) for v in self.lookat))  # lists, arrays -> tuple
         if not (np.isfinite(self.distance) and self.distance > 0):
             raise ValueError(f"FreeCamera distance must be positive, got {self.distance}")
         if not (np.isfinite(self.azimuth) and np.isfinite(self.elevation)):
@@ -144,6 +145,10 @@ def resolve_camera(model: mujoco.MjModel, spec: CameraSpec) -> int | mujoco.MjvC
     :raises ValueError: for an unknown camera name or an id out of range, listing the model's cameras.
     """
     if isinstance(spec, Mapping):
+        fields = ("lookat", "distance", "azimuth", "elevation", "track_body")
+        unknown = sorted(set(spec) - set(fields))
+        if unknown:
+            raise ValueError(f"Unknown FreeCamera fields {unknown} in {dict(spec)}; its fields are {fields}")
         spec = FreeCamera(**spec)
     if isinstance(spec, FreeCamera):
         return spec.to_mjv(model)
