@@ -43,7 +43,6 @@ from sb3_pointcloud.version import __version__
 register_policy_aliases()
 register_envs()
 register_maniskill_envs()
-register_gym_mujoco_envs()
 
 __all__ = [
     "CameraFrame",

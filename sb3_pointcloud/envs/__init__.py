@@ -9,6 +9,10 @@
 - ``sb3_pointcloud/dmc-<domain>-<task>-v0`` for the six PlaNet tasks: ``dmc-cartpole-swingup-v0``,
   ``dmc-reacher-easy-v0``, ``dmc-cheetah-run-v0``, ``dmc-finger-spin-v0``, ``dmc-ball_in_cup-catch-v0``,
   ``dmc-walker-walk-v0`` (:func:`~sb3_pointcloud.envs.dmc.make_dmc`).
+- ``sb3_pointcloud/<Name>-v5`` for Gymnasium's MuJoCo locomotion set (``HalfCheetah``, ``Hopper``,
+  ``Walker2d``, ``Ant``, ``Humanoid``, ``HumanoidStandup``, ``Swimmer``) seen from their ``track`` camera
+  (:func:`~sb3_pointcloud.envs.gym_mujoco.make_gym_mujoco`). Any other MuJoCo scene:
+  :func:`~sb3_pointcloud.envs.mujoco_scene.make_pointcloud_env`.
 
 All take ``obs_mode=`` (``"state"``, ``"rgb"``, ``"rgbd"`` or ``"pointcloud"``, the default) and
 ``frame_stack=``, plus the keyword arguments of their factory, e.g.
@@ -75,6 +79,9 @@ def env_ids(with_modes: bool = False) -> list[str]:
 
 def register_envs() -> None:
     """Register every env id with Gymnasium (idempotent)."""
+    from sb3_pointcloud.envs.gym_mujoco import register_gym_mujoco_envs
+
+    register_gym_mujoco_envs()
     for mode in (None, *OBS_MODES):
         kwargs = {"obs_mode": mode} if mode else {}
         if reacher3d_env_id(mode) not in gym.registry:
