@@ -13,7 +13,12 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_pointcloud  # noqa: F401  (registers the ids and the policy alias)
 from sb3_pointcloud.envs.dmc_suite import make_dmc_suite, suite_tasks
-from sb3_pointcloud.envs.gym_mujoco import GYM_MUJOCO_TASKS, gym_mujoco_env_id, gym_mujoco_env_ids
+from sb3_pointcloud.envs.gym_mujoco import (
+    GYM_MUJOCO_TASKS,
+    gym_mujoco_env_id,
+    gym_mujoco_env_ids,
+    make_gym_mujoco,
+)
 from sb3_pointcloud.envs.mujoco_scene import (
     FreeCamera,
     MujocoCameraFrames,
@@ -302,6 +307,9 @@ def test_every_registered_locomotion_env():
         assert np.isfinite(reward) and info["point_cloud"]["counts"]["agent"] > 50, gym_id
         env.close()
     assert all(env_id in gym.registry for env_id in gym_mujoco_env_ids(with_modes=True))
+    # What num_points=None resolves to, for the Optuna sampler of sb3_pointcloud.zoo.
+    resolve = make_gym_mujoco.default_num_points  # type: ignore[attr-defined]
+    assert resolve(gym.registry["sb3_pointcloud/Ant-pointcloud-v5"].kwargs) == 512
 
 
 def test_point_statistics_cli_on_a_locomotion_env(capsys):
