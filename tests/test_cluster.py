@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 from test_experiments import ZOO_YAML, fast_experiment
+from test_zoo import OPTIMIZE, postgres_url, zoo_dir  # noqa: F401 (fixtures)
 
 from sb3_pointcloud.experiments.__main__ import main
 from sb3_pointcloud.experiments.cluster import (
@@ -27,6 +28,7 @@ from sb3_pointcloud.experiments.cluster import (
     SubmititLauncher,
     format_status,
     grid_status,
+    launch_zoo_workers,
     read_jobs,
 )
 from sb3_pointcloud.experiments.runner import DONE, MONITOR, run_experiment
@@ -73,8 +75,8 @@ def slurm(tmp_path_factory):
 
 
 @pytest.fixture
-def zoo_dir(tmp_path):
-    d = tmp_path / "zoo"
+def fast_zoo_dir(tmp_path):
+    d = tmp_path / "fast_zoo"
     d.mkdir()
     (d / "fast.yml").write_text(ZOO_YAML)
     return d
@@ -147,10 +149,10 @@ def test_bad_resources_and_names():
         main(["reacher3d", "--resume"])  # --resume without --cluster
 
 
-def test_submitit_local_executor(tmp_path, zoo_dir):
+def test_submitit_local_executor(tmp_path, fast_zoo_dir):
     exp, out = fast_experiment(), tmp_path / "out"
     launcher = SubmititLauncher("local", poll_s=0.2, max_in_flight=1, progress=False)
-    status = run_experiment(exp, out, zoo_dir=zoo_dir, launcher=launcher, log=lambda _: None)
+    status = run_experiment(exp, out, zoo_dir=fast_zoo_dir, launcher=launcher, log=lambda _: None)
     assert sorted(status["ran"]) == ["Fast SAC seed 0", "Fast SAC seed 1"] and not status["failed"]
     rows = grid_status(exp, out, 2, launcher)
     assert [r["state"] for r in rows] == ["done", "done"] and all(r["attempts"] == 1 for r in rows)
@@ -160,12 +162,12 @@ def test_submitit_local_executor(tmp_path, zoo_dir):
 
 
 @needs_slurm
-def test_slurm_resources_logs_status_and_failures(slurm, tmp_path, zoo_dir, capsys):
+def test_slurm_resources_logs_status_and_failures(slurm, tmp_path, fast_zoo_dir):
     exp, out = fast_experiment(), tmp_path / "out"
     launcher = SubmititLauncher(
         "slurm", ClusterResources(cpus=1, time_limit_min=5, partition="debug"), poll_s=0.5, progress=False
     )
-    status = run_experiment(exp, out, zoo_dir=zoo_dir, launcher=launcher, log=lambda _: None)
+    status = run_experiment(exp, out, zoo_dir=fast_zoo_dir, launcher=launcher, log=lambda _: None)
     assert sorted(status["ran"]) == ["Fast SAC seed 0", "Fast SAC seed 1"] and not status["failed"]
     for seed in (0, 1):
         (record,) = jobs_of(out, "fast-sac", seed)
@@ -184,16 +186,18 @@ def test_slurm_resources_logs_status_and_failures(slurm, tmp_path, zoo_dir, caps
     assert format_status(rows).endswith("2 runs: 2 done")
 
     # finished runs are not resubmitted; an identical finished run elsewhere is reused, not submitted
-    status = run_experiment(exp, out, zoo_dir=zoo_dir, launcher=launcher, log=lambda _: None)
+    status = run_experiment(exp, out, zoo_dir=fast_zoo_dir, launcher=launcher, log=lambda _: None)
     assert status["ran"] == [] and len(status["skipped"]) == 2 and len(jobs_of(out, "fast-sac", 0)) == 1
-    status = run_experiment(exp, tmp_path / "b", zoo_dir=zoo_dir, reuse=[out], launcher=launcher)
+    status = run_experiment(exp, tmp_path / "b", zoo_dir=fast_zoo_dir, reuse=[out], launcher=launcher)
     assert len(status["reused"]) == 2 and not (tmp_path / "b" / JOBS_DIR).exists()
 
     # a run that raises is failed once (not resubmitted), with its traceback and log
     exp.agents[0].env_id = "NoSuchEnv-v0"
     exp.seeds = 1
     messages: list[str] = []
-    status = run_experiment(exp, tmp_path / "bad", zoo_dir=zoo_dir, launcher=launcher, log=messages.append)
+    status = run_experiment(
+        exp, tmp_path / "bad", zoo_dir=fast_zoo_dir, launcher=launcher, log=messages.append
+    )
     assert status["failed"] == ["Fast SAC seed 0"] and len(jobs_of(tmp_path / "bad", "fast-sac", 0)) == 1
     assert any("NoSuchEnv-v0" in m and "_0_log.out" in m for m in messages)
     assert [r["state"] for r in grid_status(exp, tmp_path / "bad", 1, launcher)] == ["failed"]
@@ -201,7 +205,9 @@ def test_slurm_resources_logs_status_and_failures(slurm, tmp_path, zoo_dir, caps
     # resources the cluster does not have: sbatch's refusal, not a silent wait
     gpu = SubmititLauncher("slurm", ClusterResources(gpus=1), poll_s=0.5, progress=False)
     with pytest.raises(ValueError, match=r"refused the job of Fast SAC seed 0 .*gpus=1.*gres"):
-        run_experiment(fast_experiment(), tmp_path / "gpu", zoo_dir=zoo_dir, launcher=gpu, log=lambda _: None)
+        run_experiment(
+            fast_experiment(), tmp_path / "gpu", zoo_dir=fast_zoo_dir, launcher=gpu, log=lambda _: None
+        )
 
 
 @pytest.mark.slow
@@ -302,3 +308,39 @@ def get_grid():
     exp = get_experiment("reacher3d")
     exp.agents = [a for a in exp.agents if a.label in ("SAC PointNet", "DrQ PointNet")]
     return exp
+
+
+def test_zoo_workers_refuse_what_cannot_be_shared(tmp_path):
+    with pytest.raises(ValueError, match="-optimize"):
+        launch_zoo_workers(["--algo", "sac"], 2, tmp_path)
+    with pytest.raises(ValueError, match="RDB --storage"):
+        launch_zoo_workers(["-optimize", "--storage", "study.log", "--study-name", "s"], 2, tmp_path)
+    with pytest.raises(ValueError, match="--study-name"):
+        launch_zoo_workers(["-optimize", "--storage", "sqlite:///x.db"], 2, tmp_path)
+    with pytest.raises(ValueError, match="workers must be"):
+        launch_zoo_workers(["-optimize"], 0, tmp_path)
+
+
+@pytest.mark.slow
+@needs_slurm
+def test_zoo_workers_share_one_study_on_slurm(slurm, zoo_dir, postgres_url, tmp_path):  # noqa: F811
+    """Two RL Zoo ``-optimize`` workers as Slurm jobs add their trials to one PostgreSQL study."""
+    import optuna
+
+    # one trial per worker of 60 steps (10 gradient steps after learning_starts=50)
+    args = [*OPTIMIZE, "-n", "60", "--n-trials", "1", "--storage", postgres_url, "--study-name", "on-slurm"]
+    launcher = SubmititLauncher("slurm", ClusterResources(cpus=1, time_limit_min=10), progress=False)
+    jobs = launch_zoo_workers(args, 2, tmp_path / "workers", launcher, cwd=zoo_dir)
+    assert len({job.job_id for job in jobs}) == 2
+    for job in jobs:
+        job.result()
+    trials = optuna.load_study(study_name="on-slurm", storage=postgres_url).get_trials(deepcopy=False)
+    finished = [
+        t for t in trials if t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    ]
+    assert len(finished) == 2, [t.state for t in trials]
+    # seeds 0 and 1: the two workers' random samplers drew different hyperparameters
+    assert len({repr(sorted(t.params.items())) for t in finished}) == 2
+    for i, job in enumerate(jobs):
+        log = (tmp_path / "workers" / f"worker_{i}" / f"{job.job_id}_0_log.out").read_text()
+        assert "Trial" in log, log[-2000:]

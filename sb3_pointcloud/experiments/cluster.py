@@ -15,13 +15,20 @@ the launcher submits each remaining run as one job, in that order, and watches t
   alive is an error rather than a second job writing the same folder.
 
 :func:`grid_status` (``--status``) reads those records: runs done, running, pending, failed or lost.
+:func:`launch_zoo_workers` puts RL Zoo tuning workers of one Optuna RDB study on the same engine::
+
+    python -m sb3_pointcloud.experiments.cluster 4 --cluster slurm --cpus-per-run 2 -- \
+        --algo drq_pc --env sb3_pointcloud/Reacher3D-pointcloud-v0 -optimize --n-trials 20 \
+        --storage postgresql://user@db-host/optuna --study-name reacher3d-drq
 """
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import os
+import sys
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -375,3 +382,105 @@ def format_status(rows: Sequence[dict[str, Any]]) -> str:
         )
     lines.append(f"{len(rows)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items()))
     return "\n".join(lines)
+
+
+def _option(args: Sequence[str], *names: str) -> str | None:
+    """Value of the last ``--name VALUE`` of ``args`` (any of ``names``), or ``None``."""
+    value = None
+    for i, arg in enumerate(args[:-1]):
+        if arg in names:
+            value = args[i + 1]
+    return value
+
+
+def launch_zoo_workers(
+    zoo_args: Sequence[str],
+    workers: int,
+    folder: str | os.PathLike,
+    launcher: SubmititLauncher | None = None,
+    cwd: str | os.PathLike | None = None,
+) -> list[submitit.Job]:
+    """Submit ``workers`` RL Zoo tuning workers of one Optuna RDB study, one job each.
+
+    Every worker runs ``python -m sb3_pointcloud.zoo train <zoo_args> --seed <seed + i>`` (RL Zoo's
+    ``-optimize``; a distinct sampler seed per worker), all on the study ``--study-name`` in the RDB
+    ``--storage``, which is created first so that the workers load it rather than race to create it. Our
+    RDB storage gives the trials heartbeats: the trial of a worker that dies is failed and re-queued by
+    the others (:mod:`sb3_pointcloud.zoo.storage`).
+
+    :param zoo_args: RL Zoo ``train`` arguments, with ``-optimize``, ``--storage URL`` and ``--study-name``.
+    :param workers: number of workers (jobs).
+    :param folder: folder of the workers' jobs and logs (``worker_<i>/<job id>_0_log.out``).
+    :param launcher: engine and resources of each worker (default: Slurm, 1 CPU).
+    :param cwd: working folder of the workers (RL Zoo's relative paths: ``-f``, ``--conf-file``).
+    :return: the submitit jobs; ``job.result()`` waits for a worker (and raises with its log if it failed).
+    :raises ValueError: no ``-optimize``, no RDB ``--storage`` URL, no ``--study-name`` or ``workers < 1``.
+    """
+    import optuna
+
+    from sb3_pointcloud.zoo.storage import is_rdb_url
+
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if "-optimize" not in zoo_args and "--optimize-hyperparameters" not in zoo_args:
+        raise ValueError("zoo_args must contain -optimize: the workers tune hyperparameters")
+    storage = _option(zoo_args, "--storage")
+    if not is_rdb_url(storage):
+        raise ValueError(
+            f"workers on several machines need an RDB --storage URL (postgresql://...), got {storage!r}"
+        )
+    study = _option(zoo_args, "--study-name")
+    if not study:
+        raise ValueError("zoo_args must name the shared study: --study-name NAME")
+    optuna.create_study(study_name=study, storage=storage, direction="maximize", load_if_exists=True)
+    launcher = launcher or SubmititLauncher("slurm", progress=False)
+    seed = int(_option(zoo_args, "--seed") or 0)
+    env = {**os.environ, "OMP_NUM_THREADS": str(launcher.resources.cpus)}
+    jobs = []
+    for i in range(workers):
+        command = [sys.executable, "-m", "sb3_pointcloud.zoo", "train", *zoo_args, "--seed", str(seed + i)]
+        executor = launcher.executor(Path(folder) / f"worker_{i}", f"{study}/worker_{i}")
+        function = submitit.helpers.CommandFunction(command, cwd=Path(cwd) if cwd else None, env=env)
+        jobs.append(executor.submit(function))
+    return jobs
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sb3_pointcloud.experiments.cluster WORKERS [engine options] -- <RL Zoo train args>``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_pointcloud.experiments.cluster",
+        description="RL Zoo tuning workers of one Optuna RDB study as cluster jobs; waits for them.",
+    )
+    parser.add_argument("workers", type=int, help="number of workers (one job each)")
+    parser.add_argument("--cluster", choices=CLUSTERS, default="slurm")
+    parser.add_argument("--cpus-per-run", type=int, default=1, help="CPUs of each worker")
+    parser.add_argument("--gpus-per-run", type=int, default=0, help="GPUs of each worker")
+    parser.add_argument("--time-limit", type=int, default=24 * 60, help="minutes per worker")
+    parser.add_argument("--partition", default=None)
+    parser.add_argument("--folder", default="runs/zoo-workers", help="folder of the workers' jobs and logs")
+    parser.add_argument("zoo_args", nargs=argparse.REMAINDER, help="-- then RL Zoo train arguments")
+    args = parser.parse_args(argv)
+    zoo_args = args.zoo_args[1:] if args.zoo_args[:1] == ["--"] else args.zoo_args
+    resources = ClusterResources(
+        cpus=args.cpus_per_run,
+        gpus=args.gpus_per_run,
+        time_limit_min=args.time_limit,
+        partition=args.partition,
+    )
+    jobs = launch_zoo_workers(zoo_args, args.workers, args.folder, SubmititLauncher(args.cluster, resources))
+    print(
+        f"submitted {len(jobs)} workers: jobs {', '.join(str(j.job_id) for j in jobs)}; logs in {args.folder}"
+    )
+    failed = 0
+    for i, job in enumerate(jobs):
+        try:
+            job.result()
+            print(f"worker {i} (job {job.job_id}) done")
+        except submitit.core.utils.UncompletedJobError as error:
+            failed += 1
+            print(f"worker {i} (job {job.job_id}) failed: {error}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
