@@ -10,7 +10,7 @@ from envs import TINY, RandomImageEnv, make_env
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
-from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
@@ -80,12 +80,7 @@ def test_policies_learn_and_reload_in_bf16(algo, kind, tmp_path):
 def test_unsupported_mixed_precision_is_refused():
     with pytest.raises(ValueError, match="mixed_precision must be"):
         PointNetExtractor(SPACE, mixed_precision="fp8")
-    with pytest.raises(ValueError, match="fp32 only"):
-        SAC(
-            "PointCloudPolicy",
-            make_env("box"),
-            policy_kwargs=dict(features_extractor_class="sparseconv", mixed_precision="bf16"),
-            **TINY,
-        )
+    with pytest.raises(ValueError, match="needs backend='torch'"):
+        SparseConvExtractor(SPACE, backend="spconv", mixed_precision="bf16")
     with pytest.raises(ValueError, match="needs an extractor that supports it"):
         DrQ("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(mixed_precision="bf16"), **TINY)

@@ -10,15 +10,23 @@ How the pure-PyTorch version works:
    single sorted key array covers the whole batch and neighbours of different samples never meet.
    Point features are pooled per voxel with a max, which repeated (padding) points cannot shift.
 2. :func:`build_kernel_map` finds, for every kernel offset ``d``, the pairs ``(in, out)`` of voxels with
-   ``key(in) = key(out) + key(d)``, by ``torch.searchsorted`` on the sorted keys.
-3. :class:`SubMConv3dFunction` computes ``out[o] = sum_d feat[in_d(o)] @ W_d``: a gather, a matmul per
-   offset and an ``index_add_`` (batched over the offsets), with a hand-written backward.
+   ``key(in) = key(out) + key(d)``, by ``torch.searchsorted`` on the sorted keys, for half of the offsets
+   (the pairs of ``-d`` are those of ``d`` swapped). Submanifold layers keep the sites, so one map serves
+   every layer at that resolution; :class:`VoxelGridCache` also shares it between encoders that see the
+   same tensor (DrQ's online and target encoders on the next observations).
+3. :class:`SubMConv3dFunction` computes ``out[o] = sum_d feat[in_d(o)] @ W_d``: a dense matmul for the
+   centre offset, then steps of one gather, one GEMM and one ``index_add_`` per offset, in cache-sized
+   chunks on CPU, with a hand-written backward; the GEMMs run in bf16 under bf16 autocast.
+
+Where the time goes, and what each piece saves: ``docs/sparse_conv.md``.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import warnings
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +44,8 @@ class VoxelGrid:
     :param point_to_voxel: voxel index of every input point, ``(P,)``.
     :param strides: key strides ``(s_x, s_y, s_z)``: ``key = b * s_b + x * s_x + y * s_y + z * s_z``.
     :param batch_size: number of samples.
+    :param first_point: the first input point of every voxel, ``(V,)``.
+    :param other_points: the input points that are not the first of their voxel, ``(P - V,)``.
     """
 
     keys: th.Tensor
@@ -44,6 +54,8 @@ class VoxelGrid:
     point_to_voxel: th.Tensor
     strides: tuple[int, int, int]
     batch_size: int
+    first_point: th.Tensor
+    other_points: th.Tensor
 
     @property
     def num_voxels(self) -> int:
@@ -102,6 +114,11 @@ def voxelize(coords: th.Tensor, batch_index: th.Tensor, batch_size: int) -> Voxe
     b, rem = unique_keys // s_b, unique_keys % s_b
     x, rem = rem // s_x, rem % s_x
     y, z = rem // s_y, rem % s_y
+    n_points = point_to_voxel.shape[0]
+    point_ids = th.arange(n_points, device=keys.device)
+    first = th.full_like(unique_keys, n_points).scatter_reduce_(0, point_to_voxel, point_ids, "amin")
+    is_first = th.zeros(n_points, dtype=th.bool, device=keys.device)
+    is_first[first] = True
     return VoxelGrid(
         keys=unique_keys,
         coords=th.stack([x, y, z], dim=1),
@@ -109,11 +126,14 @@ def voxelize(coords: th.Tensor, batch_index: th.Tensor, batch_size: int) -> Voxe
         point_to_voxel=point_to_voxel,
         strides=(s_x, s_y, s_z),
         batch_size=batch_size,
+        first_point=first,
+        other_points=(~is_first).nonzero().squeeze(1),
     )
 
 
 def kernel_offsets(kernel_size: int = 3) -> list[tuple[int, int, int]]:
-    """Kernel offsets in ``itertools.product`` order (x slowest), e.g. 27 for ``kernel_size=3``."""
+    """Kernel offsets in ``itertools.product`` order (x slowest), e.g. 27 for ``kernel_size=3``. The list is
+    symmetric: offset ``len - 1 - k`` is minus offset ``k``."""
     if kernel_size % 2 != 1:
         raise ValueError(f"Submanifold convolution needs an odd kernel size, got {kernel_size}")
     r = kernel_size // 2
@@ -121,69 +141,245 @@ def kernel_offsets(kernel_size: int = 3) -> list[tuple[int, int, int]]:
 
 
 def build_kernel_map(grid: VoxelGrid, kernel_size: int = 3) -> KernelMap:
-    """Neighbour pairs of every kernel offset, by one binary search of all ``key + key(offset)`` queries in
-    the sorted voxel keys."""
+    """Neighbour pairs of every kernel offset, by one binary search of the ``key + key(offset)`` queries of
+    half the offsets in the sorted voxel keys.
+
+    Submanifold neighbourhoods are symmetric: ``in`` is ``out``'s neighbour at offset ``d`` exactly when
+    ``out`` is ``in``'s at ``-d``, so the pairs of ``-d`` are those of ``d`` swapped and only the offsets
+    after the centre are searched. Within an offset both index arrays are increasing (keys are sorted), so
+    the gathers and scatters of :class:`SubMConv3dFunction` walk memory forwards.
+    """
     if kernel_size // 2 > 1:
         raise ValueError("The key layout leaves a margin of one voxel: kernel_size must be 1 or 3")
     s_x, s_y, s_z = grid.strides
     keys, n = grid.keys, grid.num_voxels
     offsets = kernel_offsets(kernel_size)
     centre = offsets.index((0, 0, 0))
-    deltas = th.tensor([dx * s_x + dy * s_y + dz * s_z for dx, dy, dz in offsets], device=keys.device)
-    deltas[centre] = 0
-    query = keys[None, :] + deltas[:, None]  # (n_offsets, V)
+    n_offsets = len(offsets)
+    half = offsets[centre + 1 :]  # the mirrors of offsets[:centre], in reverse order
+    if n == 0 or not half:
+        empty = th.zeros(0, dtype=th.long, device=keys.device)
+        return KernelMap(empty, empty, [0] * n_offsets, centre, n)
+    deltas = th.tensor([dx * s_x + dy * s_y + dz * s_z for dx, dy, dz in half], device=keys.device)
+    query = keys[None, :] + deltas[:, None]  # (n_half, V)
     pos = th.searchsorted(keys, query.reshape(-1)).clamp_(max=n - 1).reshape(query.shape)
     found = keys[pos] == query
-    found[centre] = False
-    out_idx = th.arange(n, device=keys.device).expand_as(pos)[found]
-    return KernelMap(pos[found], out_idx, found.sum(dim=1).tolist(), centre, n)
+    counts_half = found.sum(dim=1).tolist()
+    # pairs of offset centre + 1 + j: out = the voxel, in = its neighbour (both increasing within j)
+    out_half = th.arange(n, device=keys.device).expand_as(pos)[found].split(counts_half)
+    in_half = pos[found].split(counts_half)
+    # offsets[centre - 1 - j] = -offsets[centre + 1 + j]: the same pairs with in and out swapped
+    in_idx = th.cat([*reversed(out_half), *in_half])
+    out_idx = th.cat([*reversed(in_half), *out_half])
+    counts = [*reversed(counts_half), 0, *counts_half]
+    return KernelMap(in_idx, out_idx, counts, centre, n)
+
+
+#: Pairs per gather / GEMM / scatter step on CPU: the gathered rows of one step stay small (a few MB, in
+#: cache and below glibc's mmap threshold, so no fresh pages per step). ``None`` on accelerators.
+CPU_CHUNK_PAIRS = 8192
+
+#: On CPU, low-precision GEMMs get row counts that are multiples of this: oneDNN builds (JIT-compiles) a
+#: kernel per GEMM shape, ~1.5 ms each, and every training batch has new pair counts; with row counts
+#: rounded up, the few shapes that occur are built once (tests/test_sparse_conv.py times it).
+CPU_GEMM_ROW_QUANTUM = 256
+
+
+def _pair_chunks(kmap: KernelMap, device: th.device) -> list[tuple[int, int, int]]:
+    """``(offset, start, stop)`` steps over the pairs: whole offsets on accelerators, at most
+    :data:`CPU_CHUNK_PAIRS` pairs each on CPU."""
+    step = CPU_CHUNK_PAIRS if device.type == "cpu" else None
+    return [
+        (k, i, min(i + step, b) if step else b)
+        for k, a, b in kmap.segments()
+        for i in (range(a, b, step) if step else (a,))
+    ]
+
+
+def _window(start: int, stop: int, quantum: int) -> tuple[int, int]:
+    """``(s, pad)``: the GEMM rows for ``[start, stop)`` are ``[s, stop)`` plus ``pad`` zero rows, a multiple
+    of ``quantum``. The window reaches back over earlier rows (whose results are dropped) where there are
+    enough, else zero rows are appended."""
+    rows = -(-(stop - start) // quantum) * quantum
+    return (stop - rows, 0) if stop >= rows else (start, rows - (stop - start))
+
+
+def _pad_rows(x: th.Tensor, pad: int) -> th.Tensor:
+    return x if pad == 0 else th.cat([x, x.new_zeros(pad, *x.shape[1:])])
+
+
+def _quantum(x: th.Tensor) -> int:
+    """Row quantum of the GEMMs of ``x``: :data:`CPU_GEMM_ROW_QUANTUM` on CPU in bf16 or fp16, else 1."""
+    return CPU_GEMM_ROW_QUANTUM if x.device.type == "cpu" and x.dtype in (th.bfloat16, th.float16) else 1
+
+
+def _row_blocks(n: int, quantum: int) -> list[tuple[int, int]]:
+    """Row blocks ``(start, stop)`` of ``n`` rows: one block if ``quantum`` is 1, else blocks of at most
+    :data:`CPU_CHUNK_PAIRS` rows."""
+    if quantum == 1:
+        return [(0, n)]
+    return [(a, min(a + CPU_CHUNK_PAIRS, n)) for a in range(0, n, CPU_CHUNK_PAIRS)]
+
+
+def _dense_mm(x: th.Tensor, w: th.Tensor, out_dtype: th.dtype) -> th.Tensor:
+    """``x @ w`` in ``out_dtype``, by row blocks of quantised shapes on low-precision CPU tensors."""
+    q = _quantum(x)
+    if q == 1:
+        return (x @ w).to(out_dtype)
+    out = x.new_empty(x.shape[0], w.shape[1], dtype=out_dtype)
+    for a, b in _row_blocks(x.shape[0], q):
+        s, pad = _window(a, b, q)
+        out[a:b] = (_pad_rows(x[s:b], pad) @ w)[a - s : b - s]
+    return out
+
+
+def _dense_t_mm(x: th.Tensor, g: th.Tensor) -> th.Tensor:
+    """``x^T @ g``, the sum over rows, by row blocks of quantised shapes on low-precision CPU tensors (the
+    extra rows of a window get zero ``g``)."""
+    q = _quantum(x)
+    if q == 1:
+        return x.t() @ g
+    total = x.new_zeros(x.shape[1], g.shape[1], dtype=th.promote_types(x.dtype, th.float32))
+    for a, b in _row_blocks(x.shape[0], q):
+        s, pad = _window(a, b, q)
+        g_block = _pad_rows(th.cat([g.new_zeros(a - s, g.shape[1]), g[a:b]]) if s < a else g[a:b], pad)
+        total += _pad_rows(x[s:b], pad).t() @ g_block
+    return total
+
+
+def conv_compute_dtype(features: th.Tensor) -> th.dtype:
+    """The dtype the GEMMs of :class:`SubMConv3d` run in: autocast's low-precision dtype when autocast is on
+    for the features' device (e.g. bf16 from the extractor's ``mixed_precision="bf16"``), else the
+    features' own dtype."""
+    device_type = features.device.type
+    if features.is_floating_point() and th.is_autocast_enabled(device_type):
+        return th.get_autocast_dtype(device_type)
+    return features.dtype
 
 
 class SubMConv3dFunction(th.autograd.Function):
     """``out[o] = sum_k feat[in_k] @ weight[k]`` over the pairs of a :class:`KernelMap` (no bias).
 
-    One gather and one ``index_add_`` for all offsets, and one matmul per offset on contiguous slices.
+    The centre offset (every voxel to itself) is one dense matmul; the other pairs are processed in steps
+    of one gather, one GEMM with that step's offset weight and one ``index_add_`` into the output, so no
+    ``(pairs, channels)`` array is ever materialised. The backward does the same with the transposed
+    weights (gradient of the features) and accumulates ``feat[in]^T grad[out]`` per offset (gradient of
+    the weights). On CPU in bf16, every GEMM's row count is a multiple of :data:`CPU_GEMM_ROW_QUANTUM`
+    (a step's window reaches back over earlier pairs, whose products are dropped).
+
+    ``compute_dtype`` (e.g. ``th.bfloat16``) is the dtype of the GEMM operands; outputs, accumulation and
+    gradients stay in the dtype of ``features`` (fp32 master weights). ``None``: the features' dtype, which
+    agrees exactly with a dense ``conv3d`` (tests/test_sparse_conv.py).
 
     Paper: https://arxiv.org/abs/2306.06799 (SparseConvNet backbone)
     """
 
     @staticmethod
-    def forward(ctx: Any, features: th.Tensor, weight: th.Tensor, kmap: KernelMap) -> th.Tensor:
-        ctx.save_for_backward(features, weight)
-        ctx.kmap = kmap
-        out = features @ weight[kmap.centre]
-        if kmap.in_idx.numel() > 0:
-            out.index_add_(0, kmap.out_idx, _grouped_mm(features.index_select(0, kmap.in_idx), weight, kmap))
+    def forward(
+        ctx: Any,
+        features: th.Tensor,
+        weight: th.Tensor,
+        kmap: KernelMap,
+        compute_dtype: th.dtype | None = None,
+    ) -> th.Tensor:
+        dtype = features.dtype if compute_dtype is None else compute_dtype
+        with th.autocast(features.device.type, enabled=False):  # dtypes are chosen here, not by autocast
+            f, w = features.to(dtype), weight.to(dtype)
+            q = _quantum(f)
+            out = _dense_mm(f, w[kmap.centre], features.dtype)
+            for k, a, b in _pair_chunks(kmap, features.device):
+                s, pad = _window(a, b, q)
+                rows = _pad_rows(f.index_select(0, kmap.in_idx[s:b]), pad) @ w[k]
+                out.index_add_(0, kmap.out_idx[a:b], rows[a - s : b - s].to(out.dtype))
+        ctx.save_for_backward(f, w)
+        ctx.kmap, ctx.dtypes = kmap, (features.dtype, weight.dtype)
         return out
 
     @staticmethod
-    def backward(ctx: Any, grad_out: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, None]:
-        features, weight = ctx.saved_tensors
+    def backward(ctx: Any, grad_out: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, None, None]:
+        f, w = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
-        grad_out = grad_out.contiguous()
+        feature_dtype, weight_dtype = ctx.dtypes
+        need_f, need_w = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
         grad_f = grad_w = None
-        has_pairs = kmap.in_idx.numel() > 0
-        g = grad_out.index_select(0, kmap.out_idx) if has_pairs else None
-        if ctx.needs_input_grad[0]:
-            grad_f = grad_out @ weight[kmap.centre].t()
-            if g is not None:
-                grad_f.index_add_(0, kmap.in_idx, _grouped_mm(g, weight.transpose(1, 2), kmap))
-        if ctx.needs_input_grad[1]:
-            grad_w = th.zeros_like(weight)
-            grad_w[kmap.centre] = features.t() @ grad_out
-            if g is not None:
-                gathered = features.index_select(0, kmap.in_idx)
-                for k, a, b in kmap.segments():
-                    grad_w[k] = gathered[a:b].t() @ g[a:b]
-        return grad_f, grad_w, None
+        with th.autocast(f.device.type, enabled=False):
+            g = grad_out.contiguous().to(f.dtype)
+            q = _quantum(g)
+            w_t = w.transpose(1, 2).contiguous()
+            if need_f:
+                grad_f = _dense_mm(g, w_t[kmap.centre], feature_dtype)
+            if need_w:
+                grad_w = th.zeros(w.shape, dtype=weight_dtype, device=w.device)
+                grad_w[kmap.centre] = _dense_t_mm(f, g)
+            for k, a, b in _pair_chunks(kmap, f.device):
+                s, pad = _window(a, b, q)
+                g_rows = _pad_rows(g.index_select(0, kmap.out_idx[s:b]), pad)
+                if need_f:
+                    assert grad_f is not None
+                    g_f = (g_rows @ w_t[k])[a - s : b - s]
+                    grad_f.index_add_(0, kmap.in_idx[a:b], g_f.to(feature_dtype))
+                if need_w:
+                    assert grad_w is not None
+                    g_rows[: a - s] = 0  # the window's rows before the step belong to other pairs
+                    grad_w[k] += _pad_rows(f.index_select(0, kmap.in_idx[s:b]), pad).t() @ g_rows
+        return grad_f, grad_w, None, None
 
 
-def _grouped_mm(rows: th.Tensor, weight: th.Tensor, kmap: KernelMap) -> th.Tensor:
-    """``rows[a:b] @ weight[k]`` for every offset segment ``(k, a, b)``, written into one output."""
-    out = rows.new_empty(rows.shape[0], weight.shape[2])
-    for k, a, b in kmap.segments():
-        th.mm(rows[a:b], weight[k], out=out[a:b])
-    return out
+class VoxelMaxFunction(th.autograd.Function):
+    """Per-voxel max of point features, the result of ``scatter_reduce(..., "amax")`` with its gradient
+    (split evenly between tied points), but cheaper: most voxels hold one point, so the first point of
+    every voxel is gathered and only the other points are reduced into it.
+
+    Paper: https://arxiv.org/abs/2306.06799 (SparseConvNet: one feature per voxel)
+    """
+
+    @staticmethod
+    def forward(ctx: Any, feats: th.Tensor, grid: VoxelGrid) -> th.Tensor:
+        first, rest = grid.first_point, grid.other_points
+        out = feats.index_select(0, first)
+        rest_voxel = grid.point_to_voxel.index_select(0, rest)
+        if rest.numel() > 0:
+            with warnings.catch_warnings():  # index_reduce is marked beta; only amax of plain rows is used
+                warnings.filterwarnings("ignore", message="index_reduce")
+                out.index_reduce_(0, rest_voxel, feats.index_select(0, rest), "amax")
+        ctx.save_for_backward(feats, out)
+        ctx.grid = grid
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad_out: th.Tensor) -> tuple[th.Tensor, None]:
+        feats, out = ctx.saved_tensors
+        grid: VoxelGrid = ctx.grid
+        first, rest = grid.first_point, grid.other_points
+        rest_voxel = grid.point_to_voxel.index_select(0, rest)
+        first_wins = feats.index_select(0, first) == out
+        rest_wins = feats.index_select(0, rest) == out.index_select(0, rest_voxel)
+        ties = first_wins.to(grad_out.dtype).index_add_(0, rest_voxel, rest_wins.to(grad_out.dtype))
+        share = grad_out / ties
+        grad = th.zeros_like(feats)
+        grad[first] = share * first_wins
+        grad[rest] = share.index_select(0, rest_voxel) * rest_wins
+        return grad, None
+
+
+def voxel_max(feats: th.Tensor, grid: VoxelGrid) -> th.Tensor:
+    """Max of the point features ``(P, C)`` per voxel of ``grid``, ``(V, C)`` (repeated points cannot move
+    it); gradient as ``scatter_reduce(..., "amax")``'s."""
+    return VoxelMaxFunction.apply(feats, grid)
+
+
+def sample_max(voxel_feats: th.Tensor, grid: VoxelGrid) -> th.Tensor:
+    """Global max-pool of voxel features ``(V, C)`` per sample, ``(B, C)``. The voxels of a sample are
+    contiguous (the batch index leads the sorted keys), so they are laid out as a padded
+    ``(B, max voxels, C)`` block and reduced with ``max(dim=1)``, whose gradient goes to the winning voxel
+    only (no ``(V, C)`` comparison in the backward). Every sample has at least one voxel."""
+    counts = th.bincount(grid.batch_index, minlength=grid.batch_size)
+    starts = counts.cumsum(0) - counts
+    rank = th.arange(grid.num_voxels, device=voxel_feats.device) - starts[grid.batch_index]
+    width = int(counts.max()) if grid.num_voxels else 0
+    dense = voxel_feats.new_full((grid.batch_size, max(width, 1), voxel_feats.shape[1]), -th.inf)
+    dense = dense.index_put((grid.batch_index, rank), voxel_feats)
+    return dense.max(dim=1).values
 
 
 class SubMConv3d(nn.Module):
@@ -208,7 +404,9 @@ class SubMConv3d(nn.Module):
         nn.init.uniform_(self.weight, -bound, bound)
 
     def forward(self, features: th.Tensor, kmap: KernelMap) -> th.Tensor:
-        out = SubMConv3dFunction.apply(features, self.weight, kmap)
+        """Output features ``(V, out_channels)`` at the input voxels; the GEMMs run in
+        :func:`conv_compute_dtype` (bf16 under bf16 autocast), the output is in the features' dtype."""
+        out = SubMConv3dFunction.apply(features, self.weight, kmap, conv_compute_dtype(features))
         return out if self.bias is None else out + self.bias
 
 
@@ -241,3 +439,56 @@ def spconv_tensor(features: th.Tensor, grid: VoxelGrid) -> Any:
     indices = th.cat([grid.batch_index[:, None], grid.coords], dim=1).int()
     spatial_shape = (grid.coords.max(dim=0).values + 2).tolist()
     return spconv.SparseConvTensor(features, indices, spatial_shape, grid.batch_size)
+
+
+class VoxelGridCache:
+    """The voxel grids and kernel maps of the last few point tensors, so that encoders which see the same
+    points build them once: DrQ encodes the next observations with the online and the target encoder, and
+    re-encodes the first rows of the augmented observations for the actor.
+
+    A grid depends on the xyz coordinates only. An entry is a candidate for the *same* tensor object (held by
+    a weak reference) or for a leading slice of it (same storage, start and strides), which gets the chunks
+    lying wholly inside the slice; a candidate is used only if its stored copy of the coordinates equals the
+    tensor's (``torch.equal``), so in-place changes, even through shared numpy memory, are never missed.
+
+    :param size: number of tensors remembered.
+    """
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self._entries: list[tuple[weakref.ref, tuple, th.Tensor, list[Any]]] = []
+
+    def lookup(self, points: th.Tensor, params: tuple) -> list[Any]:
+        """Cached chunk entries (tuples whose first item is the ``slice`` of sample rows they cover, in
+        order from row 0) for the ``(B, N, C)`` ``points``; ``[]`` if none."""
+        self._entries = [e for e in self._entries if e[0]() is not None]
+        for ref, key, xyz, chunks in self._entries:
+            base = ref()
+            if base is None or key != params:
+                continue
+            if base is not points and not (
+                points.data_ptr() == base.data_ptr()
+                and points.device == base.device
+                and points.dtype == base.dtype
+                and points.stride() == base.stride()
+                and points.shape[1:] == base.shape[1:]
+                and points.shape[0] <= base.shape[0]
+            ):
+                continue
+            inside = [c for c in chunks if c[0].stop <= points.shape[0]]
+            rows = inside[-1][0].stop if inside else 0
+            if rows and th.equal(xyz[:rows], points[:rows, :, :3]):
+                return inside
+        return []
+
+    def store(self, points: th.Tensor, params: tuple, chunks: list[Any]) -> None:
+        """Remember the chunk entries of ``points`` (see :meth:`lookup`)."""
+        entry = (weakref.ref(points), params, points[..., :3].detach().clone(), chunks)
+        self._entries = [entry, *self._entries][: self.size]
+
+    def clear(self) -> None:
+        self._entries = []
+
+
+#: Shared by every :class:`~sb3_pointcloud.common.torch_layers.SparseConvExtractor` of the process.
+VOXEL_GRID_CACHE = VoxelGridCache()

@@ -232,6 +232,11 @@ class LowPrecisionMLP:
             return h @ self.out_weight_t
 
 
+#: On CPU, points per chunk of the sparse-conv encoder (samples never share voxels, so the whole encoder
+#: runs chunk by chunk; a chunk's activations are a few MB and its GEMMs still have thousands of rows).
+SPARSE_CHUNK_POINTS = 32768
+
+
 class SparseConvExtractor(BaseFeaturesExtractor):
     """SparseConvNet encoder of the paper: a 2-layer point MLP to 128 channels, voxelisation with one feature
     per voxel, 3 submanifold sparse 3D convolutions (kernel 3, stride 1) with LayerNorm and ReLU except after
@@ -244,6 +249,12 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     ``"max"`` (default) is unchanged by repeats by construction, needs no de-duplication and is what the
     results in ``docs/results.md`` used.
 
+    Speed (pure-PyTorch backend, ``docs/sparse_conv.md``): voxels of different samples never interact, so
+    on CPU the encoder runs in chunks of about :data:`SPARSE_CHUNK_POINTS` points; the voxel grid and kernel
+    map of each chunk are built once, shared by the 3 layers, and kept in
+    :data:`~sb3_pointcloud.common.sparse_conv.VOXEL_GRID_CACHE` for other encoders given the same points.
+    The outputs are those of running the whole batch at once.
+
     Paper: https://arxiv.org/abs/2306.06799 (Appendix A, ManiSkill).
 
     :param observation_space: a point-cloud ``Box((k*N, C))``; xyz in metres.
@@ -253,7 +264,10 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     :param conv_dims: output channels of the sparse convolutions.
     :param backend: ``"torch"`` (pure PyTorch, CPU and CUDA) or ``"spconv"`` (CUDA, needs spconv).
     :param voxel_pool: ``"max"`` or ``"mean"`` (over distinct points) of the point features of a voxel.
-    :param mixed_precision: only ``None``: the sparse convolution's hand-written backward is fp32.
+    :param mixed_precision: ``"bf16"`` runs the encoder under bf16 autocast: the point MLP's and head's
+        matmuls and the sparse convolutions' GEMMs in bf16, with fp32 weights, accumulation into fp32
+        outputs, fp32 LayerNorm statistics and fp32 output features (``torch`` backend only); ``None``:
+        fp32.
     """
 
     def __init__(
@@ -269,13 +283,13 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
-        if check_mixed_precision(mixed_precision) is not None:
-            raise ValueError(
-                f"SparseConvExtractor runs in fp32 only (its sparse convolution has a hand-written fp32 "
-                f"backward), got mixed_precision={mixed_precision!r}; use PointNet for bf16"
-            )
+        self.mixed_precision = check_mixed_precision(mixed_precision)
         if backend not in ("torch", "spconv"):
             raise ValueError(f"backend must be 'torch' or 'spconv', got {backend!r}")
+        if backend == "spconv" and mixed_precision is not None:
+            raise ValueError(
+                f"mixed_precision={mixed_precision!r} needs backend='torch' (the spconv backend runs in fp32)"
+            )
         if voxel_pool not in ("max", "mean"):
             raise ValueError(f"voxel_pool must be 'max' or 'mean', got {voxel_pool!r}")
         self.voxel_pool = voxel_pool
@@ -300,41 +314,78 @@ class SparseConvExtractor(BaseFeaturesExtractor):
                 in_dim = d
         self.head = nn.Sequential(nn.Linear(in_dim, features_dim), nn.LayerNorm(features_dim))
 
-    def voxelize(self, points: th.Tensor) -> tuple[sc.VoxelGrid, th.Tensor]:
-        """Voxels of a batch of clouds and their pooled point-MLP features ``(V, C)``."""
+    def voxel_grid(self, points: th.Tensor) -> sc.VoxelGrid:
+        """Voxels of a batch of ``(B, N, C)`` clouds (xyz first)."""
         b, n, _ = points.shape
-        feats = self.point_mlp(points).reshape(b * n, -1)
         coords = th.floor(points[..., :3].reshape(b * n, 3) / self.voxel_size)
         batch_index = th.arange(b, device=points.device).repeat_interleave(n)
-        grid = sc.voxelize(coords, batch_index, b)
+        return sc.voxelize(coords, batch_index, b)
+
+    def pool_voxels(self, points: th.Tensor, grid: sc.VoxelGrid) -> th.Tensor:
+        """Point-MLP features of ``points`` pooled per voxel of ``grid`` (``voxel_pool``), ``(V, C)``."""
+        b, n, _ = points.shape
+        feats = self.point_mlp(points).reshape(b * n, -1)
         if self.voxel_pool == "max":
-            return grid, _segment_max(feats, grid.point_to_voxel, grid.num_voxels)
+            return sc.voxel_max(feats, grid)
         weights = distinct_point_weights(points).reshape(b * n, 1).to(feats.dtype)
         sums = feats.new_zeros(grid.num_voxels, feats.shape[1]).index_add_(
             0, grid.point_to_voxel, weights * feats
         )
         counts = weights.new_zeros(grid.num_voxels, 1).index_add_(0, grid.point_to_voxel, weights)
-        return grid, sums / counts
+        return sums / counts
+
+    def voxelize(self, points: th.Tensor) -> tuple[sc.VoxelGrid, th.Tensor]:
+        """Voxels of a batch of clouds and their pooled point-MLP features ``(V, C)``."""
+        grid = self.voxel_grid(points)
+        return grid, self.pool_voxels(points, grid)
+
+    def chunk_grids(self, points: th.Tensor) -> list[tuple[slice, sc.VoxelGrid, sc.KernelMap]]:
+        """``(sample rows, voxel grid, kernel map)`` of every chunk of the batch: built once per resolution,
+        shared by the 3 submanifold layers (they keep the sites) and, through
+        :data:`~sb3_pointcloud.common.sparse_conv.VOXEL_GRID_CACHE`, by encoders given the same points."""
+        b, n, _ = points.shape
+        per_chunk = b if points.device.type != "cpu" else max(1, SPARSE_CHUNK_POINTS // max(1, n))
+        params = (self.voxel_size, per_chunk, points.device)
+        chunks = sc.VOXEL_GRID_CACHE.lookup(points, params)
+        start = chunks[-1][0].stop if chunks else 0
+        if start < b:
+            chunks = list(chunks)
+            for a in range(start, b, per_chunk):
+                rows = slice(a, min(a + per_chunk, b))
+                grid = self.voxel_grid(points[rows])
+                chunks.append((rows, grid, sc.build_kernel_map(grid, 3)))
+            sc.VOXEL_GRID_CACHE.store(points, params, chunks)
+        return chunks
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        grid, x = self.voxelize(observations)
-        last = len(self.convs) - 1
         if self.backend == "spconv":
-            t = sc.spconv_tensor(x, grid)
-            for i, (conv, norm) in enumerate(zip(self.convs, self.norms, strict=True)):
-                t = conv(t)
-                f = norm(t.features)
-                t = t.replace_feature(f.relu() if i < last else f)
-            x = t.features
-            batch_index = t.indices[:, 0].long()
-        else:
-            kmap = sc.build_kernel_map(grid, 3)  # shared by the 3 layers: submanifold keeps the sites
-            for i, (conv, norm) in enumerate(zip(self.convs, self.norms, strict=True)):
-                x = norm(conv(x, kmap))
-                if i < last:
-                    x = x.relu_()
-            batch_index = grid.batch_index
-        return self.head(_segment_max(x, batch_index, grid.batch_size))
+            return self._spconv_forward(observations)
+        with autocast(self.mixed_precision, observations.device):
+            pooled = [
+                self._encode_chunk(observations[rows], grid, kmap)
+                for rows, grid, kmap in self.chunk_grids(observations)
+            ]
+            return self.head(th.cat(pooled)).float()
+
+    def _encode_chunk(self, points: th.Tensor, grid: sc.VoxelGrid, kmap: sc.KernelMap) -> th.Tensor:
+        """Global max-pooled conv features of one chunk of samples, ``(b, conv_dims[-1])``."""
+        x = self.pool_voxels(points, grid)
+        last = len(self.convs) - 1
+        for i, (conv, norm) in enumerate(zip(self.convs, self.norms, strict=True)):
+            x = norm(conv(x, kmap))
+            if i < last:
+                x = x.relu_()
+        return sc.sample_max(x, grid)
+
+    def _spconv_forward(self, observations: th.Tensor) -> th.Tensor:
+        grid, x = self.voxelize(observations)
+        t = sc.spconv_tensor(x, grid)
+        last = len(self.convs) - 1
+        for i, (conv, norm) in enumerate(zip(self.convs, self.norms, strict=True)):
+            t = conv(t)
+            f = norm(t.features)
+            t = t.replace_feature(f.relu() if i < last else f)
+        return self.head(_segment_max(t.features, t.indices[:, 0].long(), grid.batch_size))
 
 
 def distinct_point_weights(points: th.Tensor) -> th.Tensor:
