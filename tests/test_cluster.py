@@ -151,7 +151,7 @@ def test_bad_resources_and_names():
 
 def test_submitit_local_executor(tmp_path, fast_zoo_dir):
     exp, out = fast_experiment(), tmp_path / "out"
-    launcher = SubmititLauncher("local", poll_s=0.2, max_in_flight=1, progress=False)
+    launcher = SubmititLauncher("local", poll_s=0.2, max_in_flight=2, progress=False)
     status = run_experiment(exp, out, zoo_dir=fast_zoo_dir, launcher=launcher, log=lambda _: None)
     assert sorted(status["ran"]) == ["Fast SAC seed 0", "Fast SAC seed 1"] and not status["failed"]
     rows = grid_status(exp, out, 2, launcher)

@@ -183,11 +183,13 @@ class SubmititLauncher(Launcher):
     def executor(self, folder: Path, name: str) -> submitit.Executor:
         """The submitit executor of one run's jobs folder, with this launcher's resources."""
         res = self.resources
+        # max_num_timeout=0: a run that reaches its time limit fails (it would time out again from scratch);
+        # a preempted one is still requeued
         if self.cluster == "local":
-            local = submitit.LocalExecutor(folder=folder)
+            local = submitit.LocalExecutor(folder=folder, max_num_timeout=0)
             local.update_parameters(timeout_min=res.time_limit_min, gpus_per_node=res.gpus)
             return local
-        slurm = self.slurm_executor_class()(folder=folder)
+        slurm = self.slurm_executor_class()(folder=folder, max_num_timeout=0)
         params: dict[str, Any] = dict(
             job_name=name,
             cpus_per_task=res.cpus,
