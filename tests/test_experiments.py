@@ -241,7 +241,7 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts():
     # the multi-step task builds (cartpole-balance is not a registered id) and stacks 3 frames
     agent = EXPERIMENTS["temporal-cartpole-balance"].agents[1]
     env = make_env(agent.env_id, agent_hyperparams(agent)[1]["env_kwargs"])
-    assert env.observation_space.layout.frame_stack == 3 and env.observation_space.shape == (3 * (96 + 32), 9)
+    assert env.observation_space.layout.frame_stack == 3 and env.observation_space.shape == (3 * (64 + 21), 9)
     env.close()
     for task in ("cheetah-run", "walker-walk"):
         assert EXPERIMENTS[f"temporal-{task}"].gpu_sized

@@ -326,12 +326,16 @@ def _frame_stack_agents() -> list[AgentConfig]:
 
 
 #: A multi-step task whose velocities must be read from the frames (the observation is the cloud alone),
-#: sized for the 2-core CPU: 20k agent steps, smaller networks and batch (the CPU deviations below)
+#: sized for the 2-core CPU: 20k agent steps, 64 + 21 points per frame, smaller networks and batch, and one
+#: augmented copy for target and estimate (K = M = 1, as DrQ-v2); a DrQ step at batch 64, K = M = 2 takes
+#: ~0.15 s here, 50 min per run
 MULTISTEP_TASK = ("cartpole", "balance")
 MULTISTEP_TIMESTEPS = 20_000
-MULTISTEP_ENV_KWARGS: dict[str, Any] = dict(action_repeat=8, num_points=96)
+MULTISTEP_ENV_KWARGS: dict[str, Any] = dict(action_repeat=8, num_points=64)
 MULTISTEP_CPU_OVERRIDES: dict[str, Any] = dict(
-    batch_size=64,
+    batch_size=32,
+    K=1,
+    M=1,
     buffer_size=MULTISTEP_TIMESTEPS,
     policy_kwargs=dict(features_extractor_kwargs=dict(mlp_dims=[32, 64, 128]), net_arch=[256, 256]),
 )
