@@ -25,6 +25,7 @@ from sb3_pointcloud.experiments.__main__ import main
 from sb3_pointcloud.experiments.cluster import (
     JOBS_DIR,
     ClusterResources,
+    LiveJobsError,
     SubmititLauncher,
     format_status,
     grid_status,
@@ -149,16 +150,45 @@ def test_bad_resources_and_names():
         main(["reacher3d", "--resume"])  # --resume without --cluster
 
 
-def test_submitit_local_executor(tmp_path, fast_zoo_dir):
-    exp, out = fast_experiment(), tmp_path / "out"
-    launcher = SubmititLauncher("local", poll_s=0.2, max_in_flight=2, progress=False)
-    status = run_experiment(exp, out, zoo_dir=fast_zoo_dir, launcher=launcher, log=lambda _: None)
-    assert sorted(status["ran"]) == ["Fast SAC seed 0", "Fast SAC seed 1"] and not status["failed"]
-    rows = grid_status(exp, out, 2, launcher)
-    assert [r["state"] for r in rows] == ["done", "done"] and all(r["attempts"] == 1 for r in rows)
-    for row in rows:
-        assert Path(row["log"]).exists()
-    assert "| Fast SAC | 2 | 200 |" in (out / "summary.md").read_text()
+def test_local_executor_resume_after_the_launcher_is_killed(tmp_path, fast_zoo_dir):
+    """submitit's local jobs outlive a killed launcher: a rerun refuses, ``--resume`` waits for them."""
+    out = tmp_path / "out"
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[3]); from test_experiments import fast_experiment\n"
+        "from sb3_pointcloud.experiments import run_experiment\n"
+        "from sb3_pointcloud.experiments.cluster import SubmititLauncher\n"
+        "exp = fast_experiment(); exp.timesteps = 10_000\n"
+        "local = SubmititLauncher('local', poll_s=0.2, max_in_flight=2, progress=False)\n"
+        "run_experiment(exp, sys.argv[1], zoo_dir=sys.argv[2], launcher=local)\n"
+    )
+    tests = str(Path(__file__).parent)
+    launcher = subprocess.Popen([sys.executable, "-c", script, str(out), str(fast_zoo_dir), tests])
+    try:
+        wait_for(
+            lambda: all(jobs_of(out, "fast-sac", s) for s in (0, 1)), "both jobs submitted", launcher=launcher
+        )
+        launcher.kill()
+        launcher.wait()
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    exp = fast_experiment()
+    exp.timesteps = 10_000
+    local = SubmititLauncher("local", poll_s=0.2, max_in_flight=2, progress=False)
+    assert {r["state"] for r in grid_status(exp, out, 2, local)} <= {"running", "done"}
+    # 10 000 steps (~5 s with start-up) are still running a moment after the kill
+    assert not all((out / "fast-sac" / f"seed_{s}" / DONE).exists() for s in (0, 1))
+    with pytest.raises(LiveJobsError, match="--resume"):
+        run_experiment(exp, out, zoo_dir=fast_zoo_dir, launcher=local, log=lambda _: None)
+    local.resume = True
+    status = run_experiment(exp, out, zoo_dir=fast_zoo_dir, launcher=local, log=lambda _: None)
+    assert not status["failed"] and len(status["ran"]) + len(status["skipped"]) == 2
+    assert [len(jobs_of(out, "fast-sac", s)) for s in (0, 1)] == [1, 1]  # reattached, not resubmitted
+    rows = grid_status(exp, out, 2, local)
+    assert [r["state"] for r in rows] == ["done", "done"]
+    for row in rows:  # one log per run (stdout and stderr)
+        assert "Job completed successfully" in Path(row["log"]).read_text()
+    assert "| Fast SAC | 2 | 10000 |" in (out / "summary.md").read_text()
 
 
 @needs_slurm

@@ -118,13 +118,17 @@ def _append_job(folder: Path, record: dict[str, Any]) -> None:
     os.replace(tmp, folder / JOBS_FILE)
 
 
-def _pid_alive(pid: int) -> bool:
-    """Whether process ``pid`` exists and is not a zombie."""
+def _local_job_alive(pid: int, folder: Path) -> bool:
+    """Whether process ``pid`` is alive (not a zombie) and is submitit's worker of ``folder`` (not a later
+    process that got the same pid)."""
+    proc = Path(f"/proc/{pid}")
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
+        stat = (proc / "stat").read_text()
+        argv = (proc / "cmdline").read_bytes().split(b"\0")
     except (FileNotFoundError, ProcessLookupError, PermissionError):
         return False
-    return stat.rsplit(")", 1)[-1].split()[0] != "Z"
+    alive = stat.rsplit(")", 1)[-1].split()[0] != "Z"
+    return alive and b"submitit.local._local" in argv and str(folder).encode() in argv
 
 
 class SubmititLauncher(Launcher):
@@ -187,7 +191,9 @@ class SubmititLauncher(Launcher):
         # a preempted one is still requeued
         if self.cluster == "local":
             local = submitit.LocalExecutor(folder=folder, max_num_timeout=0)
-            local.update_parameters(timeout_min=res.time_limit_min, gpus_per_node=res.gpus)
+            local.update_parameters(
+                timeout_min=res.time_limit_min, gpus_per_node=res.gpus, stderr_to_stdout=True
+            )
             return local
         slurm = self.slurm_executor_class()(folder=folder, max_num_timeout=0)
         params: dict[str, Any] = dict(
@@ -225,7 +231,8 @@ class SubmititLauncher(Launcher):
         """The engine's state of ``job`` as of the last :meth:`refresh` (``RUNNING``, ``PENDING``...)."""
         if isinstance(job, submitit.LocalJob):
             if job._process is None:  # a job of an earlier launcher: all we have is its pid
-                return "RUNNING" if _pid_alive(int(job.job_id)) else "FINISHED"
+                alive = _local_job_alive(int(job.job_id), job.paths.folder)
+                return "RUNNING" if alive else "FINISHED"
             return job.state
         return job.watcher.get_state(job.job_id, mode="cache")
 
