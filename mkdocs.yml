@@ -22,6 +22,7 @@ nav:
   - Quickstart: quickstart.md
   - Observation pipeline: pipeline.md
   - Algorithms: algorithms.md
+  - Sparse conv speed: sparse_conv.md
   - Environments: envs.md
   - Your own env: your_own_env.md
   - ManiSkill3: maniskill.md
