@@ -185,26 +185,26 @@ def main() -> None:
     rows.append(("DrQ-PointNet, unfused reference", t_reference, f"{flops / 1e9:.1f} GFLOP (dense)"))
 
     if not args.skip_sparse:
-        sparse = DrQ(
-            "PointCloudPolicy",
-            _SpaceEnv(cloud_space),
-            K=2,
-            M=2,
-            policy_kwargs=dict(
-                features_extractor_class="sparseconv",
-                features_extractor_kwargs=dict(voxel_size=args.voxel_size),
-            ),
-            **common,
-        )
-        fill_buffer(sparse, buffer_size, cloud)
-        rows.append(
-            (
-                "DrQ-SparseConv (K=M=2)",
-                time_steps(sparse, b, args.steps, args.warmup),
-                f"voxel {args.voxel_size} m",
+        # DrQ-SparseConv in fp32 and in bf16, each against DrQ-PointNet in the same dtype (goal: <= 3x)
+        for mixed_precision, t_same_dtype in ((None, t_pointnet), ("bf16", t_pointnet16)):
+            sparse = DrQ(
+                "PointCloudPolicy",
+                _SpaceEnv(cloud_space),
+                K=2,
+                M=2,
+                policy_kwargs=dict(
+                    features_extractor_class="sparseconv",
+                    features_extractor_kwargs=dict(voxel_size=args.voxel_size),
+                    mixed_precision=mixed_precision,
+                ),
+                **common,
             )
-        )
-        del sparse
+            fill_buffer(sparse, buffer_size, cloud)
+            t_sparse = time_steps(sparse, b, args.steps, args.warmup)
+            name = "DrQ-SparseConv (K=M=2)" if mixed_precision is None else "DrQ-SparseConv, bf16 encoder"
+            note = f"voxel {args.voxel_size} m, {t_sparse / t_same_dtype:.2f}x DrQ-PointNet in the same dtype"
+            rows.append((name, t_sparse, note))
+            del sparse
 
     if not args.skip_cnn:
         s = args.image_size
