@@ -32,7 +32,7 @@ import submitit
 from submitit.slurm.slurm import SlurmInfoWatcher, SlurmJob
 
 #: Programs of the local cluster (Debian packages ``slurmctld slurmd slurm-client munge``).
-SLURM_BINARIES = ("munged", "slurmctld", "slurmd", "sbatch", "squeue", "scontrol", "scancel")
+SLURM_BINARIES = ("munged", "slurmctld", "slurmd", "sbatch", "squeue", "sinfo", "scontrol", "scancel")
 #: Job states of a job that may still run (the others are final).
 ACTIVE_STATES = frozenset(
     {"PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED"}
@@ -142,7 +142,8 @@ class LocalSlurmCluster:
         return [b for b in SLURM_BINARIES if shutil.which(b, path=path) is None]
 
     def _write_conf(self) -> None:
-        r, host = self.root, socket.gethostname()
+        # slurmctld and slurmd compare these with the short host name (``hostname -s``)
+        r, host = self.root, socket.gethostname().split(".")[0]
         lines = [
             "# one-node test cluster written by sb3_pointcloud.experiments.slurm.LocalSlurmCluster",
             "ClusterName=sb3pc",
