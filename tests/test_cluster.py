@@ -32,6 +32,7 @@ from sb3_pointcloud.experiments.cluster import (
     launch_zoo_workers,
     read_jobs,
 )
+from sb3_pointcloud.experiments.cluster import main as cluster_main
 from sb3_pointcloud.experiments.runner import DONE, MONITOR, run_experiment
 from sb3_pointcloud.experiments.slurm import LocalSlurmCluster
 
@@ -349,6 +350,11 @@ def test_zoo_workers_refuse_what_cannot_be_shared(tmp_path):
         launch_zoo_workers(["-optimize", "--storage", "sqlite:///x.db"], 2, tmp_path)
     with pytest.raises(ValueError, match="workers must be"):
         launch_zoo_workers(["-optimize"], 0, tmp_path)
+    # the CLI passes what follows "--" to RL Zoo
+    with pytest.raises(ValueError, match=r"RDB --storage URL .*'study\.log'"):
+        cluster_main(
+            ["2", "--cluster", "local", "--", "-optimize", "--storage", "study.log", "--study-name", "s"]
+        )
 
 
 @pytest.mark.slow
