@@ -4,7 +4,9 @@ Paper: "On the Efficacy of 3D Point Cloud Reinforcement Learning", https://arxiv
 
 Defaults follow the paper (batch 256, K = M = 2) with 1024-point xyz+rgb clouds and 84x84x9 images
 (3 stacked RGB frames). DrQ-PointNet is timed in fp32 and with its encoder in bf16
-(``mixed_precision="bf16"``) in the same run. The roofline is the FLOPs of one DrQ-PointNet step (counted
+(``mixed_precision="bf16"``) in the same run, and both again with the no-autograd passes over all points
+compiled (``compile_passes=True``: ``torch.compile`` fuses LayerNorm, ReLU, casts and the max-pool; the
+first step, which compiles, is reported apart). The roofline is the FLOPs of one DrQ-PointNet step (counted
 with ``torch.utils.flop_counter``, forward + backward) divided by the measured rate of a large square
 matmul on the same device, in the faster of fp32 and bf16; the ratio "step / roofline" says how far the
 step is from matmul-bound (goal: <= 2).
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -98,6 +101,20 @@ def time_steps(model: BaseAlgorithm, batch_size: int, steps: int, warmup: int) -
     return statistics.median(times)
 
 
+def time_interleaved(
+    models: Sequence[BaseAlgorithm], batch_size: int, steps: int, warmup: int
+) -> list[float]:
+    """:func:`time_steps` of several models, one step of each in turn, so that a load that changes during
+    the run (a shared machine) slows them alike: the median seconds per step of each."""
+    times: list[list[float]] = [[] for _ in models]
+    for i in range(warmup + steps):
+        for model, model_times in zip(models, times, strict=True):
+            seconds = time_steps(model, batch_size, 1, 0)
+            if i >= warmup:
+                model_times.append(seconds)
+    return [statistics.median(t) for t in times]
+
+
 def step_flops(model: BaseAlgorithm, batch_size: int) -> int:
     model._n_updates = 0
     with FlopCounterMode(display=False) as counter:
@@ -133,6 +150,7 @@ def main() -> None:
     parser.add_argument("--skip-sparse", action="store_true")
     parser.add_argument("--skip-cnn", action="store_true")
     parser.add_argument("--skip-reference", action="store_true", help="do not time the unfused PointNet")
+    parser.add_argument("--skip-compile", action="store_true", help="do not time compile_passes=True")
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
@@ -151,23 +169,30 @@ def main() -> None:
     def cloud(rng):
         return synthetic_cloud(rng, args.points)
 
-    def drq_pointnet(fused: bool, mixed_precision: str | None = None) -> DrQ:
-        kwargs = dict(features_extractor_kwargs=dict(fused_pool=fused), mixed_precision=mixed_precision)
+    def drq_pointnet(fused: bool, mixed_precision: str | None = None, compile_passes: bool = False) -> DrQ:
+        extractor_kwargs = dict(fused_pool=fused, compile_passes=compile_passes)
+        kwargs = dict(features_extractor_kwargs=extractor_kwargs, mixed_precision=mixed_precision)
         model = DrQ("PointCloudPolicy", _SpaceEnv(cloud_space), K=2, M=2, policy_kwargs=kwargs, **common)
         fill_buffer(model, buffer_size, cloud)
         return model
 
-    # Optimised PointNet (sparse max-pool gradient) in fp32 and bf16, and the plain reference for the FLOPs
+    # Optimised PointNet (sparse max-pool gradient) in fp32 and bf16, eager and with compiled passes,
+    # timed in turn (interleaved); then the plain reference for the FLOPs
     pointnet = drq_pointnet(fused=True)
     # the machine may be shared: bracket the timings, keep the best rates
     rate_before = matmul_rate(device)
     rate16_before = matmul_rate(device, dtype=th.bfloat16)
-    t_pointnet = time_steps(pointnet, b, args.steps, args.warmup)
     executed_flops = step_flops(pointnet, b)
-    del pointnet
-    pointnet16 = drq_pointnet(fused=True, mixed_precision="bf16")
-    t_pointnet16 = time_steps(pointnet16, b, args.steps, args.warmup)
-    del pointnet16
+    models = [pointnet, drq_pointnet(fused=True, mixed_precision="bf16")]
+    compile_dtypes: tuple[str | None, ...] = () if args.skip_compile else ("bf16", None)
+    first_steps = []  # the first step of a compiled model compiles its passes
+    for mixed_precision in compile_dtypes:
+        models.append(drq_pointnet(fused=True, mixed_precision=mixed_precision, compile_passes=True))
+        first_steps.append(time_steps(models[-1], b, 1, 0))
+    t_pointnet, t_pointnet16, *t_compiled_steps = time_interleaved(models, b, args.steps, args.warmup)
+    del models, pointnet
+    # dtype -> (first step incl. compiling, step)
+    compiled = dict(zip(compile_dtypes, zip(first_steps, t_compiled_steps, strict=True), strict=True))
     rate = max(rate_before, matmul_rate(device))
     rate16 = max(rate16_before, matmul_rate(device, dtype=th.bfloat16))
     reference = drq_pointnet(fused=False)
@@ -182,6 +207,10 @@ def main() -> None:
     rows.append(
         ("DrQ-PointNet, bf16 encoder", t_pointnet16, f"{t_pointnet / t_pointnet16:.2f}x fp32's speed")
     )
+    for mixed_precision, (first, t_compiled) in compiled.items():
+        name = "DrQ-PointNet, bf16, compiled" if mixed_precision else "DrQ-PointNet, fp32, compiled"
+        note = f"{t_pointnet / t_compiled:.2f}x fp32's speed; first step {first:.1f} s (compiles)"
+        rows.append((name, t_compiled, note))
     rows.append(("DrQ-PointNet, unfused reference", t_reference, f"{flops / 1e9:.1f} GFLOP (dense)"))
 
     if not args.skip_sparse:
@@ -224,7 +253,10 @@ def main() -> None:
     print(f"{'matmul rate fp32':<34}{rate / 1e9:>10.1f}  GFLOP/s (2048^2)")
     print(f"{'matmul rate bf16':<34}{rate16 / 1e9:>10.1f}  GFLOP/s (2048^2), {rate16 / rate:.1f}x fp32")
     print(f"{'PointNet roofline':<34}{roofline * 1e3:>10.1f}  ms = dense step FLOPs / fastest matmul rate")
-    best = min(t_pointnet, t_pointnet16)
+    if len(compiled) == 2:
+        ratio = compiled[None][1] / compiled["bf16"][1]
+        print(f"{'bf16 / fp32, both compiled':<34}{ratio:>10.2f}  x (speed-up of bf16 alone)")
+    best = min(t_pointnet, t_pointnet16, *(t for _, t in compiled.values()))
     print(f"{'DrQ-PointNet step / roofline':<34}{best / roofline:>10.2f}  (fastest dtype; goal <= 2)")
     executed = best * fastest / executed_flops
     print(f"{'  same, executed FLOPs':<34}{executed:>10.2f}  (step / (executed FLOPs / fastest rate))")

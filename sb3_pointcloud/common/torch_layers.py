@@ -115,8 +115,9 @@ class PointNetExtractor(BaseFeaturesExtractor):
     With ``fused_pool`` (default), the max-pool's gradient sparsity is used: the pooled feature ``c`` of a
     sample comes from one point, its argmax, so only those points need a differentiable pass. Training runs
     the MLP on all points without autograd (in cache-sized chunks) to find the argmax of every
-    (sample, channel), then again with autograd on just the winning points (``B x C_out`` rows instead of
-    ``B x N``). Same values and the same (sub)gradient as max-pooling the full per-point features.
+    (sample, channel), then again with autograd on just the winning points: each distinct winner once
+    (a point often wins several channels), its last layer one GEMM, at most ``B x C_out`` rows instead of
+    ``B x N``. Same values and the same (sub)gradient as max-pooling the full per-point features.
 
     :param observation_space: a point-cloud ``Box((k*N, C))``.
     :param features_dim: output features.
@@ -125,6 +126,11 @@ class PointNetExtractor(BaseFeaturesExtractor):
         autograd, then ``amax``): same numbers, slower.
     :param mixed_precision: ``"bf16"`` runs the encoder under bf16 autocast (fp32 weights, fp32 output
         features, so the heads, losses and targets stay fp32); ``None``: fp32.
+    :param compile_passes: run the no-autograd passes over all points (the argmax search of training,
+        target and acting features) through ``torch.compile``: LayerNorm, ReLU, the dtype casts and the
+        max-pool fuse into a few loops around the matmuls, in the extractor's dtype (bf16 with
+        ``mixed_precision="bf16"``). Same numbers up to rounding; the first pass of each chunk shape
+        compiles (tens of seconds on CPU, cached on disk by PyTorch across runs). ``fused_pool`` only.
     """
 
     def __init__(
@@ -134,10 +140,14 @@ class PointNetExtractor(BaseFeaturesExtractor):
         mlp_dims: Sequence[int] = (64, 128, 256),
         fused_pool: bool = True,
         mixed_precision: str | None = None,
+        compile_passes: bool = False,
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
         self.mixed_precision = check_mixed_precision(mixed_precision)
+        if compile_passes and not fused_pool:
+            raise ValueError("compile_passes=True needs fused_pool=True (it compiles that pool's passes)")
+        self.compile_passes = compile_passes
         dims = list(mlp_dims)
         # all layers but the last (each followed by LayerNorm + ReLU), then the last one (no activation)
         self.point_mlp = mlp_ln(space.shape[1], dims[:-1], last_activation=True)
@@ -160,15 +170,22 @@ class PointNetExtractor(BaseFeaturesExtractor):
             pooled = self.point_features(observations).amax(dim=1)
         elif th.is_grad_enabled():
             winners = self.argmax_points(observations)  # (B, C_out)
-            b, c_out = winners.shape
-            x = observations.gather(1, winners[..., None].expand(b, c_out, observations.shape[2]))
-            # feature c of sample b, recomputed with autograd on its winning point only
-            h = self.point_mlp(x)  # (B, C_out, C_hidden)
-            pooled = th.einsum("bci,ci->bc", h, self.point_out.weight) + self.point_out.bias
+            b, n, c_in = observations.shape
+            # feature c of sample b, recomputed with autograd on its winning point only: the distinct
+            # winners through the MLP once each, all channels of them in one GEMM, then channel c of
+            # the winner of (b, c)
+            flat_winners = (winners + n * th.arange(b, device=winners.device)[:, None]).reshape(-1)
+            distinct, which = th.unique(flat_winners, return_inverse=True)
+            scores = self.point_out(self.point_mlp(observations.reshape(b * n, c_in)[distinct]))
+            channels = th.arange(winners.shape[1], device=winners.device)
+            pooled = scores[which.reshape(winners.shape), channels]
         else:  # inference (targets, acting): chunk by chunk, without indices
             chunks = observations.split(_chunk_samples(observations), dim=0)
-            low_precision = self._low_precision()
-            pooled = th.cat([self._chunk_features(c, low_precision).amax(dim=1) for c in chunks])
+            one_dtype = self._low_precision(_chunk_samples(observations))
+            if one_dtype is not None:
+                pooled = th.cat([one_dtype.max_over_points(c) for c in chunks])
+            else:
+                pooled = th.cat([self._chunk_features(c).amax(dim=1) for c in chunks])
             pooled = pooled + self.point_out.bias
         return self.head(pooled)
 
@@ -180,31 +197,91 @@ class PointNetExtractor(BaseFeaturesExtractor):
         h = self.point_mlp(points)
         return (h.reshape(b * n, -1) @ self.point_out.weight.t()).reshape(b, n, -1)
 
-    def _low_precision(self) -> LowPrecisionMLP | None:
-        """The point MLP in bf16 end to end, for passes without autograd (``None``: fp32, or autograd)."""
-        if self.mixed_precision is None or th.is_grad_enabled():
+    def _low_precision(self, chunk_samples: int | None = None) -> LowPrecisionMLP | None:
+        """The point MLP in one dtype end to end (bf16, or fp32 when only compiled), for passes without
+        autograd (``None``: the plain fp32 modules, or autograd); chunks of ``chunk_samples`` samples are
+        the compiled shape."""
+        if th.is_grad_enabled() or (self.mixed_precision is None and not self.compile_passes):
             return None
+        dtype = th.float32 if self.mixed_precision is None else MIXED_PRECISION_DTYPES[self.mixed_precision]
         return LowPrecisionMLP(
-            self.point_mlp, self.point_out.weight, MIXED_PRECISION_DTYPES[self.mixed_precision]
+            self.point_mlp, self.point_out.weight, dtype, self.compile_passes, compiled_samples=chunk_samples
         )
 
     @th.no_grad()
     def argmax_points(self, observations: th.Tensor) -> th.Tensor:
         """Index of the point that wins the max-pool, per sample and output channel, ``(B, C_out)``."""
-        chunks = observations.split(_chunk_samples(observations), dim=0)
-        low_precision = self._low_precision()
-        return th.cat([self._chunk_features(c, low_precision).max(dim=1).indices for c in chunks])
+        chunk_samples = _chunk_samples(observations)
+        chunks = observations.split(chunk_samples, dim=0)
+        one_dtype = self._low_precision(chunk_samples)
+        if one_dtype is not None:
+            return th.cat([one_dtype.argmax_over_points(c) for c in chunks])
+        return th.cat([self._chunk_features(c).max(dim=1).indices for c in chunks])
+
+
+def _mlp_in_one_dtype(
+    points: th.Tensor, layers: list[tuple[str, tuple[Any, ...]]], out_weight_t: th.Tensor
+) -> th.Tensor:
+    """``(M, C_in)`` points through ``layers`` (see :class:`LowPrecisionMLP`) and the last weight."""
+    h = points.to(out_weight_t.dtype)
+    for kind, args in layers:
+        if kind == "linear":
+            h = F.linear(h, *args)
+        elif kind == "norm":
+            h = F.layer_norm(h, *args)
+        else:
+            h = h.relu_()  # h is the fresh output of a Linear or LayerNorm
+    return h @ out_weight_t
+
+
+def _max_over_points(
+    points: th.Tensor, layers: list[tuple[str, tuple[Any, ...]]], out_weight_t: th.Tensor, indices: bool
+) -> th.Tensor:
+    """Max-pool over the points of ``(B, N, C_in)``: the ``(B, C_out)`` maxima (pre-bias, in the layers'
+    dtype) or, with ``indices``, the winning point of each (sample, channel)."""
+    b, n, c = points.shape
+    h = _mlp_in_one_dtype(points.reshape(b * n, c), layers, out_weight_t).reshape(b, n, -1)
+    return h.max(dim=1).indices if indices else h.amax(dim=1)
+
+
+_compiled_max_over_points: Any = None
+
+
+def _compiled_pool() -> Any:
+    """``torch.compile`` of :func:`_max_over_points`, made on first use (one graph per chunk shape and
+    dtype; the weights are inputs, so optimizer steps do not recompile)."""
+    global _compiled_max_over_points
+    if _compiled_max_over_points is None:
+        _compiled_max_over_points = th.compile(_max_over_points, dynamic=False)
+    return _compiled_max_over_points
 
 
 class LowPrecisionMLP:
-    """A ``mlp_ln`` stack and a last weight run with every activation in a low-precision dtype, LayerNorm
-    included (autocast would run LayerNorm in fp32 and convert each activation twice; on CPU, LayerNorm's
-    memory traffic is then the largest cost of a bf16 PointNet pass). Weights are converted once per pass.
+    """A ``mlp_ln`` stack and a last weight run with every activation in one dtype, LayerNorm included
+    (autocast would run LayerNorm in fp32 and convert each activation twice; on CPU, LayerNorm's memory
+    traffic is then the largest cost of a bf16 PointNet pass). Weights are converted once per pass.
     No autograd: for the argmax / inference passes of :class:`PointNetExtractor`.
+
+    :param mlp: the ``mlp_ln`` stack (Linear, LayerNorm, ReLU modules).
+    :param out_weight: the last layer's weight (its bias does not move the max).
+    :param dtype: the dtype of every activation (bf16 for mixed precision).
+    :param compiled: run :meth:`max_over_points` / :meth:`argmax_over_points` through ``torch.compile``
+        (fused LayerNorm + ReLU + casts + max-pool) for chunks of ``compiled_samples`` samples.
+    :param compiled_samples: the chunk size that is compiled (``None``: every shape); other shapes (the
+        last, smaller chunk, acting on one observation) run eagerly rather than compile again.
     """
 
-    def __init__(self, mlp: nn.Sequential, out_weight: th.Tensor, dtype: th.dtype):
+    def __init__(
+        self,
+        mlp: nn.Sequential,
+        out_weight: th.Tensor,
+        dtype: th.dtype,
+        compiled: bool = False,
+        compiled_samples: int | None = None,
+    ):
         self.dtype = dtype
+        self.compiled = compiled
+        self.compiled_samples = compiled_samples
         self.layers: list[tuple[str, tuple[Any, ...]]] = []
         for module in mlp:
             if isinstance(module, nn.Linear):
@@ -221,15 +298,21 @@ class LowPrecisionMLP:
     def __call__(self, points: th.Tensor) -> th.Tensor:
         """``(..., C_in)`` points -> ``(prod(...), C_out)`` pre-bias features, in ``dtype``."""
         with th.autocast(device_type=points.device.type, enabled=False):
-            h = points.reshape(-1, points.shape[-1]).to(self.dtype)
-            for kind, args in self.layers:
-                if kind == "linear":
-                    h = F.linear(h, *args)
-                elif kind == "norm":
-                    h = F.layer_norm(h, *args)
-                else:
-                    h = h.relu_()
-            return h @ self.out_weight_t
+            return _mlp_in_one_dtype(points.reshape(-1, points.shape[-1]), self.layers, self.out_weight_t)
+
+    def _pool(self, points: th.Tensor, indices: bool) -> th.Tensor:
+        use_compiled = self.compiled and self.compiled_samples in (None, points.shape[0])
+        pool = _compiled_pool() if use_compiled else _max_over_points
+        with th.autocast(device_type=points.device.type, enabled=False):
+            return pool(points, self.layers, self.out_weight_t, indices)
+
+    def max_over_points(self, points: th.Tensor) -> th.Tensor:
+        """``(B, N, C_in)`` -> ``(B, C_out)`` max over the points of the pre-bias features, in ``dtype``."""
+        return self._pool(points, indices=False)
+
+    def argmax_over_points(self, points: th.Tensor) -> th.Tensor:
+        """``(B, N, C_in)`` -> ``(B, C_out)`` index of the point that wins each channel's max."""
+        return self._pool(points, indices=True)
 
 
 #: On CPU, points per chunk of the sparse-conv encoder (samples never share voxels, so the whole encoder
