@@ -11,7 +11,7 @@ from sb3_pointcloud.common.torch_layers import CPU_CHUNK_POINTS, PointNetExtract
 
 N_POINTS = 256
 CLOUD = spaces.Box(-1.0, 1.0, (N_POINTS, 6), np.float32)
-CHUNK = CPU_CHUNK_POINTS // N_POINTS  # samples per compiled chunk on CPU
+CHUNK = 2 * CPU_CHUNK_POINTS // N_POINTS  # samples per compiled bf16 chunk on CPU (fp32: half of it)
 
 
 def _pair(mixed_precision):

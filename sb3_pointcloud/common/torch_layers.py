@@ -94,15 +94,18 @@ def autocast(mixed_precision: str | None, device: th.device) -> contextlib.Abstr
     return th.autocast(device_type=device.type, dtype=MIXED_PRECISION_DTYPES[mixed_precision])
 
 
-#: On CPU, points per chunk of the chunked PointNet passes (a chunk's activations stay in cache).
+#: On CPU, fp32 points per chunk of the chunked PointNet passes (a chunk's activations stay in cache;
+#: a pass in a narrower dtype takes proportionally more points: twice as many in bf16).
 CPU_CHUNK_POINTS = 4096
 
 
-def _chunk_samples(x: th.Tensor) -> int:
-    """Samples per chunk: the whole batch on accelerators, ~``CPU_CHUNK_POINTS`` points on CPU."""
+def _chunk_samples(x: th.Tensor, dtype: th.dtype = th.float32) -> int:
+    """Samples per chunk: the whole batch on accelerators; on CPU, ~``CPU_CHUNK_POINTS`` fp32 points'
+    worth of activations in ``dtype`` (the same bytes, so twice the points in bf16)."""
     if x.device.type != "cpu":
         return max(1, x.shape[0])
-    return max(1, CPU_CHUNK_POINTS // max(1, x.shape[1]))
+    points = CPU_CHUNK_POINTS * th.float32.itemsize // dtype.itemsize
+    return max(1, points // max(1, x.shape[1]))
 
 
 class PointNetExtractor(BaseFeaturesExtractor):
@@ -180,8 +183,9 @@ class PointNetExtractor(BaseFeaturesExtractor):
             channels = th.arange(winners.shape[1], device=winners.device)
             pooled = scores[which.reshape(winners.shape), channels]
         else:  # inference (targets, acting): chunk by chunk, without indices
-            chunks = observations.split(_chunk_samples(observations), dim=0)
-            one_dtype = self._low_precision(_chunk_samples(observations))
+            chunk_samples = _chunk_samples(observations, self._pass_dtype())
+            chunks = observations.split(chunk_samples, dim=0)
+            one_dtype = self._low_precision(chunk_samples)
             if one_dtype is not None:
                 pooled = th.cat([one_dtype.max_over_points(c) for c in chunks])
             else:
@@ -203,15 +207,22 @@ class PointNetExtractor(BaseFeaturesExtractor):
         the compiled shape."""
         if th.is_grad_enabled() or (self.mixed_precision is None and not self.compile_passes):
             return None
-        dtype = th.float32 if self.mixed_precision is None else MIXED_PRECISION_DTYPES[self.mixed_precision]
         return LowPrecisionMLP(
-            self.point_mlp, self.point_out.weight, dtype, self.compile_passes, compiled_samples=chunk_samples
+            self.point_mlp,
+            self.point_out.weight,
+            self._pass_dtype(),
+            self.compile_passes,
+            compiled_samples=chunk_samples,
         )
+
+    def _pass_dtype(self) -> th.dtype:
+        """The activations' dtype of the no-autograd passes."""
+        return th.float32 if self.mixed_precision is None else MIXED_PRECISION_DTYPES[self.mixed_precision]
 
     @th.no_grad()
     def argmax_points(self, observations: th.Tensor) -> th.Tensor:
         """Index of the point that wins the max-pool, per sample and output channel, ``(B, C_out)``."""
-        chunk_samples = _chunk_samples(observations)
+        chunk_samples = _chunk_samples(observations, self._pass_dtype())
         chunks = observations.split(chunk_samples, dim=0)
         one_dtype = self._low_precision(chunk_samples)
         if one_dtype is not None:
