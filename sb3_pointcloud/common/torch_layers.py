@@ -133,7 +133,9 @@ class PointNetExtractor(BaseFeaturesExtractor):
         target and acting features) through ``torch.compile``: LayerNorm, ReLU, the dtype casts and the
         max-pool fuse into a few loops around the matmuls, in the extractor's dtype (bf16 with
         ``mixed_precision="bf16"``). Same numbers up to rounding; the first pass of each chunk shape
-        compiles (tens of seconds on CPU, cached on disk by PyTorch across runs). ``fused_pool`` only.
+        compiles (seconds to a minute on CPU, cached on disk by PyTorch across runs); past PyTorch's
+        recompile limit (``torch._dynamo.config.recompile_limit``, 8 graphs: a shape, dtype and
+        max/argmax each) new shapes run eagerly. ``fused_pool`` only.
     """
 
     def __init__(
