@@ -315,3 +315,21 @@ def test_extractor_in_bf16_is_close_to_fp32_with_fp32_weights_and_gradients():
         assert p16.grad is not None and p16.grad.dtype == th.float32, name
         error = ((p16.grad - p32.grad).norm() / p32.grad.norm()).item()
         assert error < (0.02 if name.startswith("head") else 0.35), (name, error)
+
+
+def test_sparse_conv_benchmark_runs_and_writes_its_plot(tmp_path):
+    """benchmarks/sparse_conv.py at tiny sizes: both ratios, the phase table and the PNG."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, "benchmarks/sparse_conv.py", "--threads", "1", "--batch-size", "4"]
+    cmd += ["--points", "64", "--steps", "1", "--warmup", "0", "--out", str(tmp_path)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=300, check=True)
+    for dtype in ("fp32", "bf16"):
+        assert f"{dtype}: DrQ-PointNet" in result.stdout and f"clouds, {dtype}:" in result.stdout
+    assert (tmp_path / "sparse_conv_breakdown.png").stat().st_size > 0
+    assert "3 sparse convs + LayerNorm, backward" in (tmp_path / "sparse_conv_breakdown.txt").read_text()

@@ -181,7 +181,7 @@ CPU_CHUNK_PAIRS = 8192
 
 #: On CPU, low-precision GEMMs get row counts that are multiples of this: oneDNN builds (JIT-compiles) a
 #: kernel per GEMM shape, ~1.5 ms each, and every training batch has new pair counts; with row counts
-#: rounded up, the few shapes that occur are built once (tests/test_sparse_conv.py times it).
+#: rounded up, the few shapes that occur are built once (tests/test_sparse_conv.py checks the shapes).
 CPU_GEMM_ROW_QUANTUM = 256
 
 
