@@ -323,8 +323,9 @@ def test_point_statistics_cli_on_a_locomotion_env(capsys):
 
 
 def test_dm_control_planet_task_observes_like_the_registered_env():
-    ours = make_pointcloud_env(("cheetah", "run"))
-    planet = gym.make("sb3_pointcloud/dmc-cheetah-run-v0", frame_stack=1)
+    ours = make_pointcloud_env(("cheetah", "run"))  # both stack the paper's 3 frames by default
+    planet = gym.make("sb3_pointcloud/dmc-cheetah-run-v0")
+    assert ours.observation_space.shape == planet.observation_space.shape == (3 * 341, 9)
     a, _ = ours.reset(seed=3)
     b, _ = planet.reset(seed=3)
     np.testing.assert_array_equal(a, b)

@@ -25,6 +25,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_pointcloud.envs import DMC_FRAME_STACK
 from sb3_pointcloud.envs.mujoco_scene import (
     DEFAULT_MAX_DISTANCE,
     CameraSpec,
@@ -107,7 +108,7 @@ def make_dmc_suite(
     obs_mode: str = "pointcloud",
     num_points: int | None = None,
     frame: str | None = None,
-    frame_stack: int = 1,
+    frame_stack: int = DMC_FRAME_STACK,
     include_state: bool = False,
     width: int = 84,
     height: int = 84,
@@ -125,7 +126,7 @@ def make_dmc_suite(
     :param obs_mode: ``"pointcloud"``, ``"rgb"``, ``"rgbd"`` (first camera) or ``"state"``.
     :param num_points: agent points of the default processor.
     :param frame: coordinate frame of the default processor.
-    :param frame_stack: frames to stack (1: none).
+    :param frame_stack: frames to stack (default 3, as the registered DMC ids: the paper's and DrQ's stack).
     :param include_state: ``Dict(points, state)`` with the flattened dm_control observation as state.
     :param width: image width in pixels.
     :param height: image height in pixels.

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, Union
 import gymnasium as gym
 import numpy as np
 
+from sb3_pointcloud.envs import DMC_FRAME_STACK
 from sb3_pointcloud.envs.obs_modes import (
     OBS_MODES,
     check_num_points,
@@ -453,7 +454,7 @@ def make_pointcloud_env(
     obs_mode: str = "pointcloud",
     num_points: int | None = None,
     frame: str | None = None,
-    frame_stack: int = 1,
+    frame_stack: int | None = None,
     include_state: bool = False,
     width: int = 84,
     height: int = 84,
@@ -480,7 +481,8 @@ def make_pointcloud_env(
     :param num_points: agent points of the default processor (``None``: 256).
     :param frame: coordinate frame of the default processor (``None``: ``"camera_xy"`` when the first
         camera tracks the agent, else ``"world"``).
-    :param frame_stack: frames to stack (1: none).
+    :param frame_stack: frames to stack (``None``: 3 for a dm_control task, as the registered DMC ids,
+        else 1).
     :param include_state: ``Dict(points, state)`` observations with the env's own observation as state.
     :param width: image width in pixels.
     :param height: image height in pixels.
@@ -492,6 +494,8 @@ def make_pointcloud_env(
         from sb3_pointcloud.envs.dmc_suite import make_dmc_suite
 
         domain, task = env
+        if frame_stack is None:
+            frame_stack = DMC_FRAME_STACK
         return make_dmc_suite(
             domain,
             task,
@@ -508,6 +512,7 @@ def make_pointcloud_env(
             render_kwargs=render_kwargs,
             **env_kwargs,
         )
+    frame_stack = 1 if frame_stack is None else frame_stack
     check_obs_mode(obs_mode, OBS_MODES)
     check_num_points(num_points, obs_mode)
     if processor is not None and (num_points is not None or frame is not None):
