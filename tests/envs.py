@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -164,3 +165,17 @@ def check_fresh_process_load(models: dict, tmp_path, module: str, cls: str) -> N
     subprocess.run([sys.executable, "-c", script, *models], check=True, env=env, cwd=tmp_path, timeout=120)
     for name, actions in expected.items():
         np.testing.assert_array_equal(np.load(tmp_path / f"{name}_actions.npy"), actions)
+
+
+def quiet_env_checks(env: gym.Env) -> None:
+    """Gymnasium's and SB3's env checkers, without the warnings that are documented choices here."""
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        # Documented: unbounded state / cloud spaces, (N, C) clouds, wrapped envs.
+        warnings.filterwarnings("ignore", message=".*infinity.*")
+        warnings.filterwarnings("ignore", message=".*unconventional shape.*")
+        warnings.filterwarnings("ignore", message=".*different from the unwrapped version.*")
+        gym_check_env(env, skip_render_check=True)
+        sb3_check_env(env)

@@ -3,14 +3,11 @@
 import multiprocessing as mp
 import subprocess
 import sys
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -24,6 +21,7 @@ from sb3_pointcloud.envs import (
 )
 from sb3_pointcloud.envs.obs_modes import OBS_MODES, ChannelFrameStack, depth_to_uint8
 from sb3_pointcloud.pointcloud import PointCloudBox
+from tests.envs import quiet_env_checks
 
 pytest.importorskip("dm_control")
 from sb3_pointcloud.envs.dmc import PLANET_TASKS, DMCEnv, dmc_processor
@@ -52,16 +50,6 @@ def _close_cached_envs():
     for env in _ENVS.values():
         env.close()
     _ENVS.clear()
-
-
-def _quiet_checks(env: gym.Env) -> None:
-    with warnings.catch_warnings():
-        # Documented: unbounded state / cloud spaces, (N, C) clouds, wrapped envs.
-        warnings.filterwarnings("ignore", message=".*infinity.*")
-        warnings.filterwarnings("ignore", message=".*unconventional shape.*")
-        warnings.filterwarnings("ignore", message=".*different from the unwrapped version.*")
-        gym_check_env(env, skip_render_check=True)
-        sb3_check_env(env)
 
 
 @pytest.mark.parametrize("obs_mode", OBS_MODES)
@@ -103,7 +91,7 @@ CHECKED += [(env_id, "pointcloud") for env_id in ENV_IDS if env_id not in (ENV_I
     ],
 )
 def test_env_checkers(env_id, obs_mode):
-    _quiet_checks(cached_env(env_id, obs_mode))
+    quiet_env_checks(cached_env(env_id, obs_mode))
 
 
 def test_registration_is_idempotent_and_complete():

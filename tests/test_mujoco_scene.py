@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import multiprocessing as mp
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_pointcloud  # noqa: F401  (registers the ids and the policy alias)
 from sb3_pointcloud.envs.dmc_suite import make_dmc_suite, suite_tasks
@@ -36,6 +33,7 @@ from sb3_pointcloud.pointcloud import (
     PointCloudProcessor,
     VoxelDeduplicate,
 )
+from tests.envs import quiet_env_checks
 
 pytest.importorskip("dm_control")
 mujoco = pytest.importorskip("mujoco")
@@ -46,16 +44,6 @@ CHEETAH_CAMERAS = {
     "free": [FreeCamera(lookat=(0.0, 0.0, 0.3), distance=3.0, azimuth=60.0, elevation=-30.0)],
     "tracking free": [FreeCamera(distance=2.5, azimuth=120.0, elevation=-20.0, track_body="torso")],
 }
-
-
-def _quiet_checks(env: gym.Env) -> None:
-    with warnings.catch_warnings():
-        # Documented: unbounded state spaces, (N, C) clouds, wrapped envs.
-        warnings.filterwarnings("ignore", message=".*infinity.*")
-        warnings.filterwarnings("ignore", message=".*unconventional shape.*")
-        warnings.filterwarnings("ignore", message=".*different from the unwrapped version.*")
-        gym_check_env(env, skip_render_check=True)
-        sb3_check_env(env)
 
 
 def _filtered(env: gym.Env) -> PointCloud:
@@ -203,7 +191,7 @@ KINDS = {
 def test_env_checkers_on_each_kind(make):
     env = make()
     assert isinstance(env.observation_space, PointCloudBox)
-    _quiet_checks(env)
+    quiet_env_checks(env)
     env.close()
 
 
