@@ -34,7 +34,13 @@ from gymnasium import spaces
 from sb3_pointcloud.common.checks import as_whole_number
 from sb3_pointcloud.common.wrappers.pointcloud import PointCloudSequenceObservation
 from sb3_pointcloud.envs import MOVING_REACHER3D_ID as MOVING_REACHER3D_ID  # re-exported
-from sb3_pointcloud.envs.obs_modes import BASE_MODES, check_num_points, check_obs_mode, frame_to_image
+from sb3_pointcloud.envs.obs_modes import (
+    BASE_MODES,
+    channel_stacked_space,
+    check_num_points,
+    check_obs_mode,
+    frame_to_image,
+)
 from sb3_pointcloud.envs.reacher3d import NUM_POINTS, WORKSPACE, Reacher3DEnv, reacher3d_processor
 from sb3_pointcloud.pointcloud.camera import CameraFrame
 
@@ -76,11 +82,7 @@ class MovingReacher3DEnv(Reacher3DEnv):
         self.speed_range = speed_range
         space = self.observation_space
         assert isinstance(space, spaces.Box)
-        self.observation_space = spaces.Box(
-            np.concatenate([space.low] * self.frame_stack, axis=-1),
-            np.concatenate([space.high] * self.frame_stack, axis=-1),
-            dtype=space.dtype,  # type: ignore[arg-type]
-        )
+        self.observation_space = channel_stacked_space(space, self.frame_stack)
         self.velocity = np.zeros(3)
         self._sequence: list[list[CameraFrame]] | None = None
 

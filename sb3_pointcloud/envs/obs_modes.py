@@ -72,6 +72,15 @@ def frame_to_image(frame: CameraFrame, obs_mode: str, depth_range: tuple[float, 
     return np.concatenate([frame.rgb, depth_to_uint8(frame.depth, *depth_range)[..., None]], axis=-1)
 
 
+def channel_stacked_space(space: spaces.Box, num_frames: int) -> spaces.Box:
+    """``space`` repeated ``num_frames`` times along its last axis (the DrQ layout of stacked frames)."""
+    return spaces.Box(
+        np.concatenate([space.low] * num_frames, axis=-1),
+        np.concatenate([space.high] * num_frames, axis=-1),
+        dtype=space.dtype,  # type: ignore[arg-type]
+    )
+
+
 class ChannelFrameStack(gym.ObservationWrapper):
     """Concatenate the last ``num_frames`` observations along the last axis (oldest first); the first
     observation of an episode fills the whole stack. For ``(H, W, C)`` images this gives
@@ -89,11 +98,7 @@ class ChannelFrameStack(gym.ObservationWrapper):
         if num_frames < 1:
             raise ValueError(f"num_frames must be >= 1, got {num_frames}")
         self.num_frames = num_frames
-        self.observation_space = spaces.Box(
-            np.concatenate([space.low] * num_frames, axis=-1),
-            np.concatenate([space.high] * num_frames, axis=-1),
-            dtype=space.dtype,  # type: ignore[arg-type]
-        )
+        self.observation_space = channel_stacked_space(space, num_frames)
         self._frames: deque[np.ndarray] = deque(maxlen=num_frames)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
