@@ -41,7 +41,8 @@ needs_slurm = pytest.mark.skipif(
     reason=f"needs root and Slurm (missing: {LocalSlurmCluster.missing_binaries()}; see scripts/setup.sh)",
 )
 
-#: 4 Reacher3D runs (2 agents x 2 seeds) of 250 steps, 150 of them with gradient steps.
+#: 4 Reacher3D runs (2 agents x 2 seeds) of 400 steps, 300 of them with gradient steps: long enough that a
+#: run outlives a cancel's grace time (SIGTERM, ``KillWait``, SIGKILL) when it is cancelled mid-run.
 REACHER_GRID = [
     "reacher3d",
     "--agents",
@@ -49,7 +50,7 @@ REACHER_GRID = [
     "--seeds",
     "2",
     "--timesteps",
-    "250",
+    "400",
     "--eval-episodes",
     "2",
     "--hp",
@@ -280,7 +281,22 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
         wait_for(
             lambda: len(jobs_of(out, "sac-pointnet", 1)) == 2, "SAC seed 1 resubmitted", launcher=launcher
         )
-        # 3. kill the launcher once DrQ seed 0 is done; its other jobs go on
+        # 3. preempt the new job of SAC seed 1 as soon as it trains: submitit requeues it (the same job)
+        run = out / "sac-pointnet" / "seed_1"
+        wait_for(
+            lambda: (
+                (run / "config.json").exists()
+                and (run / "config.json").stat().st_mtime > killed
+                and training(run)
+            ),
+            "the second job of SAC PointNet seed 1 to train",
+            launcher=launcher,
+        )
+        preempted = jobs_of(out, "sac-pointnet", 1)[-1]["job_id"]
+        subprocess.run(["scancel", "--signal=USR2", preempted], check=True)
+        wait_for(lambda: squeue_state(preempted) == "PENDING", "the preempted job to be requeued")
+        assert not (run / DONE).exists()
+        # 4. kill the launcher once DrQ seed 0 is done; its other jobs go on
         wait_for(
             lambda: (out / "drq-pointnet" / "seed_0" / DONE).exists(),
             "DrQ PointNet seed 0 done",
@@ -291,20 +307,7 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
     finally:
         if launcher.poll() is None:
             launcher.kill()
-    # 4. preempt the new job of SAC seed 1 mid-run: submitit requeues it (the same job), the run restarts
-    run = out / "sac-pointnet" / "seed_1"
-    wait_for(
-        lambda: (
-            (run / "config.json").exists()
-            and (run / "config.json").stat().st_mtime > killed
-            and training(run)
-        ),
-        "the second job of SAC PointNet seed 1 to train",
-    )
-    preempted = jobs_of(out, "sac-pointnet", 1)[-1]["job_id"]
-    subprocess.run(["scancel", "--signal=USR2", preempted], check=True)
-    wait_for(lambda: squeue_state(preempted) == "PENDING", "the preempted job to be requeued")
-    # Slurm holds a requeued job for 2 minutes (BeginTime): release it now
+    # Slurm holds a requeued job for 2 minutes (BeginTime): release it now, the run starts over
     subprocess.run(["scontrol", "update", f"JobId={preempted}", "StartTime=now"], check=True)
     done_before = (out / "drq-pointnet" / "seed_0" / DONE).stat().st_mtime_ns
     attempts = {(a, s): len(jobs_of(out, a, s)) for a in ("sac-pointnet", "drq-pointnet") for s in (0, 1)}

@@ -246,12 +246,15 @@ class SubmititLauncher(Launcher):
         state = self.state(job)
         if isinstance(job, submitit.LocalJob):
             return state != "RUNNING"
+        state = state.split()[0] if state else "UNKNOWN"
+        if state in ACTIVE_STATES:
+            # a requeued job (preemption) keeps its id: a result file may be an earlier attempt's
+            return False
         if job.paths.result_pickle.exists():
             return True
-        state = state.split()[0] if state else "UNKNOWN"
         if state == "UNKNOWN":
             return unknown_is_over
-        return state not in ACTIVE_STATES
+        return True
 
     # -- the runs ----------------------------------------------------------------------------------------
     def submit(self, spec: RunSpec, out: Path) -> submitit.Job:

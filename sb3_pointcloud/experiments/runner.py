@@ -201,11 +201,18 @@ class RunSpec:
 
 
 def execute(spec: RunSpec) -> dict[str, Any]:
-    """Train one agent for one seed into ``spec.path`` (from scratch), evaluate it and write ``done.json``."""
+    """Train one agent for one seed into ``spec.path`` (from scratch), evaluate it and write ``done.json``.
+
+    A finished run (its ``done.json`` written) is never redone or wiped: its result is returned. That is the
+    case of a job that an engine requeues or repeats after the run had finished (e.g. preempted while it
+    exited); only a partial run starts over.
+    """
     import torch as th
 
-    th.set_num_threads(spec.threads)
     path = Path(spec.path)
+    if is_done(path):
+        return read_done(path)
+    th.set_num_threads(spec.threads)
     if path.exists():
         shutil.rmtree(path)  # a partial run: start over
     path.mkdir(parents=True)
