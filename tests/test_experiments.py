@@ -17,7 +17,7 @@ from sb3_pointcloud.experiments import (
 )
 from sb3_pointcloud.experiments.__main__ import main
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams, merge_overrides
-from sb3_pointcloud.experiments.runner import DONE, MONITOR, run_dir, slug
+from sb3_pointcloud.experiments.runner import DONE, MONITOR, execute, plan_runs, run_dir, slug
 
 ZOO_YAML = """
 Pendulum-v1:
@@ -139,6 +139,11 @@ def test_resume_skips_finished_and_redoes_partial(tmp_path, zoo_dir):
     assert status["ran"] == ["Fast SAC seed 1"] and status["skipped"] == ["Fast SAC seed 0"]
     assert (runs[1] / DONE).exists() and not (runs[1] / "stray.txt").exists()
     assert os.stat(runs[0] / DONE).st_mtime_ns == marker_time
+
+    # a job that an engine repeats after its run finished (a late requeue) returns the result, wipes nothing
+    spec = plan_runs(exp, out, 1, zoo_dir=zoo_dir)[0]
+    assert execute(spec) == json.loads((runs[0] / DONE).read_text())
+    assert os.stat(runs[0] / DONE).st_mtime_ns == marker_time and (runs[0] / "model.zip").exists()
 
 
 def test_failed_run_leaves_no_marker_and_reuse(tmp_path, zoo_dir):
