@@ -11,8 +11,15 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_pointcloud  # noqa: F401  (registers the ids)
-from sb3_pointcloud.envs import MOVING_REACHER3D_ID, env_ids
-from sb3_pointcloud.envs.moving_reacher3d import MAX_FRAMES, MovingReacher3DEnv, main, reference_distances
+from sb3_pointcloud.envs import CHASE_KWARGS, MOVING_REACHER3D_ID, env_ids
+from sb3_pointcloud.envs.moving_reacher3d import (
+    MAX_FRAMES,
+    MovingReacher3DEnv,
+    bounce,
+    chase_reference_returns,
+    main,
+    reference_distances,
+)
 from sb3_pointcloud.pointcloud.layout import PointCloudBox
 
 CHANNELS = {"rgb": 3, "rgbd": 4}
@@ -119,3 +126,43 @@ def test_bad_speed_and_num_points_are_refused():
         make("state", 2, speed_range=(5.0, 8.0))
     with pytest.raises(ValueError, match="num_points"):
         make("rgb", 2, num_points=64)
+
+
+def test_chase_moves_the_target_on_and_ends_by_time_limit():
+    """The multi-step chase: after each step the newest frame is where the goal was, the target moves on at
+    its velocity (bouncing off the walls), the frames show both spheres' past positions; 10 steps, then a
+    truncation (a time limit), never a termination."""
+    env = MovingReacher3DEnv(obs_mode="state", frame_stack=2, **CHASE_KWARGS)
+    env.reset(seed=5)
+    assert env.episode_steps == 10 and env.action_scale == 8.0
+    for t in range(10):
+        goal, velocity, agent = env.goal.copy(), env.velocity.copy(), env.agent_pos.copy()
+        obs, reward, terminated, truncated, _ = env.step(np.ones(3))
+        assert reward == pytest.approx(-np.linalg.norm(goal - env.agent_pos))
+        assert np.all(np.abs(env.agent_pos) <= 10.0 + 1e-9)  # the agent stays in view
+        frames = obs.reshape(2, 8)
+        np.testing.assert_allclose(frames[1, 4:7], goal, atol=1e-5)  # the newest frame: the old goal
+        np.testing.assert_allclose(frames[0, :3], agent, atol=1e-5)  # the agent one frame earlier
+        np.testing.assert_allclose(frames[1, :3], env.agent_pos, atol=1e-5)
+        expected, _ = bounce(goal + velocity, velocity)
+        np.testing.assert_allclose(env.goal, expected)
+        assert np.all(np.abs(env.goal) <= 10.0) and not terminated and truncated == (t == 9)
+    # a bounce reflects the position into the workspace and flips that axis of the velocity
+    position, velocity = bounce(np.array([11.0, -12.5, 3.0]), np.array([4.0, -5.0, 1.0]))
+    np.testing.assert_allclose(position, [9.0, -7.5, 3.0])
+    np.testing.assert_allclose(velocity, [-4.0, 5.0, 1.0])
+
+
+def test_chase_references_and_point_clouds():
+    refs = reference_distances(episodes=100, seed=0, **CHASE_KWARGS)
+    # the oracle intercepts the target within a step or two, a single frame trails it by about its speed
+    assert refs["oracle"] < 0.5 < 2.5 < refs["single_frame"] < 5.0 < 2 * refs["single_frame"] < refs["random"]
+    returns = chase_reference_returns(episodes=100)
+    assert returns["oracle"] == pytest.approx(-10 * refs["oracle"])
+    env = make("pointcloud", 2, num_points=32, **CHASE_KWARGS)
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs) and not terminated
+    assert truncated
+    env.close()

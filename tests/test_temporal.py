@@ -20,6 +20,7 @@ from sb3_pointcloud.common.temporal import (
     split_frames,
 )
 from sb3_pointcloud.common.torch_layers import PointCloudDictExtractor, get_extractor_class
+from sb3_pointcloud.envs.moving_reacher3d import reference_distances
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 from sb3_pointcloud.pointcloud.stacking import stack_frames
 from tests.envs import RandomCloudEnv
@@ -138,17 +139,19 @@ def test_drq_learns_saves_and_loads_with_each_encoder(name, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["pointnet_late", "pointnet_motion"])
 def test_drq_learns_the_velocity_task_with_each_encoder(name):
-    """3000 steps of DrQ on MovingReacher3D with 2 frames, the ``temporal`` experiment's settings: the final
-    distance falls far below the random policy's (21.4 m). Beating the best single-frame policy (4.1 m) takes
-    more than this budget (docs/results.md, "Temporal encoding"), so it is not asserted."""
-    env = gym.make("sb3_pointcloud/MovingReacher3D-v0", frame_stack=2, image_size=42)
+    """DrQ on MovingReacher3D with 2 frames, in a tiny budget (64 points per frame, K = M = 1, 5000 steps):
+    its deterministic policy beats the best single-frame policy (4.1 m), so it reads the target's velocity
+    from the two frames (the ``temporal`` experiment's longer runs: docs/results.md, "Temporal encoding")."""
+    env = gym.make("sb3_pointcloud/MovingReacher3D-v0", frame_stack=2, num_points=64, image_size=42)
     model = DrQ(
         "PointCloudPolicy",
         env,
-        learning_starts=300,
+        learning_starts=100,
         batch_size=32,
         buffer_size=10_000,
         learning_rate=1e-3,
+        K=1,
+        M=1,
         policy_kwargs=dict(
             features_extractor_class=name,
             features_extractor_kwargs=dict(features_dim=128, mlp_dims=[32, 64, 128]),
@@ -156,12 +159,13 @@ def test_drq_learns_the_velocity_task_with_each_encoder(name):
         ),
         seed=0,
     )
-    model.learn(3000)
+    model.learn(5000)
     distances = []
     for episode in range(100):
         obs, _ = env.reset(seed=10_000 + episode)
         distances.append(env.step(model.predict(obs, deterministic=True)[0])[4]["distance"])
-    assert np.mean(distances) < 9.0, np.mean(distances)
+    single_frame = reference_distances(episodes=500)["single_frame"]
+    assert np.mean(distances) < single_frame, (np.mean(distances), single_frame)
 
 
 def test_temporal_figure_and_gains_table(tmp_path, capsys):

@@ -36,6 +36,9 @@ from sb3_pointcloud.envs.obs_modes import OBS_MODES
 NAMESPACE = "sb3_pointcloud"
 REACHER3D_ID = f"{NAMESPACE}/Reacher3D-v0"
 MOVING_REACHER3D_ID = f"{NAMESPACE}/MovingReacher3D-v0"
+#: MovingReacher3D's multi-step chase task: 10 steps per episode, at most 8 m per axis per step, so the agent
+#: must intercept the moving target (``gym.make(MOVING_REACHER3D_ID, **CHASE_KWARGS)``)
+CHASE_KWARGS: dict[str, Any] = dict(episode_steps=10, action_scale=8.0)
 #: Frames the DMC envs stack by default: the paper's code and DrQ stack 3 in every DMC experiment (clouds
 #: along the points axis with one-hot frame ids, images and states along channels).
 DMC_FRAME_STACK = 3
@@ -129,6 +132,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "CHASE_KWARGS",
     "DMC_FRAME_STACK",
     "DMC_TASKS",
     "MOVING_REACHER3D_ID",

@@ -20,6 +20,13 @@ nothing but the encoder decides whether the velocity is read from the frames.
   the oracle (0).
 - Frames are stacked as everywhere in the package: clouds along the points axis with one-hot frame ids,
   images and states along the last axis (``ChannelFrameStack``'s layout).
+
+**Multi-step (chase) variant**, ``episode_steps > 1`` (:data:`CHASE_KWARGS`: 10 steps, ``action_scale=8``):
+after each step the target moves on (``v`` per step, bouncing off the workspace walls), the frames show the
+last ``frame_stack`` instants of both spheres, and the reward of every step is ``-||g_t - x_t||`` for the
+target's next position ``g_t``. With the smaller action bound the agent cannot jump onto the target from
+its start and must intercept it over several steps, so the task has dynamics and credit assignment, and
+still needs the velocity: a single-frame policy trails the target by about ``||v||``.
 """
 
 from __future__ import annotations
@@ -33,7 +40,8 @@ from gymnasium import spaces
 
 from sb3_pointcloud.common.checks import as_whole_number
 from sb3_pointcloud.common.wrappers.pointcloud import PointCloudSequenceObservation
-from sb3_pointcloud.envs import MOVING_REACHER3D_ID as MOVING_REACHER3D_ID  # re-exported
+from sb3_pointcloud.envs import CHASE_KWARGS as CHASE_KWARGS  # re-exported
+from sb3_pointcloud.envs import MOVING_REACHER3D_ID as MOVING_REACHER3D_ID
 from sb3_pointcloud.envs.obs_modes import (
     BASE_MODES,
     channel_stacked_space,
@@ -61,6 +69,8 @@ class MovingReacher3DEnv(Reacher3DEnv):
     :param obs_mode: ``"state"``, ``"rgb"`` or ``"rgbd"``.
     :param frame_stack: frames observed, 1 to :data:`MAX_FRAMES`.
     :param speed_range: range of the target's speed, metres per frame.
+    :param episode_steps: steps per episode: 1 (the one-step task) or more (the chase task, where the
+        target moves on after every step and bounces off the workspace walls; see :data:`CHASE_KWARGS`).
     :param kwargs: passed to :class:`~sb3_pointcloud.envs.reacher3d.Reacher3DEnv` (``image_size``,
         ``radius_range``, ``distance_range`` between the agent and the goal, ``action_scale`` ...).
     """
@@ -70,9 +80,11 @@ class MovingReacher3DEnv(Reacher3DEnv):
         obs_mode: str = "state",
         frame_stack: int = 2,
         speed_range: tuple[float, float] = (3.0, 6.0),
+        episode_steps: int = 1,
         **kwargs: Any,
     ):
         super().__init__(obs_mode=obs_mode, **kwargs)
+        self.episode_steps = as_whole_number(episode_steps, "episode_steps (steps per episode)")
         self.frame_stack = as_whole_number(frame_stack, "frame_stack (frames observed)")
         if self.frame_stack > MAX_FRAMES:
             raise ValueError(f"frame_stack must be between 1 and {MAX_FRAMES}, got {frame_stack}")
@@ -84,6 +96,9 @@ class MovingReacher3DEnv(Reacher3DEnv):
         assert isinstance(space, spaces.Box)
         self.observation_space = channel_stacked_space(space, self.frame_stack)
         self.velocity = np.zeros(3)
+        self._steps = 0
+        self._seen_targets = np.zeros((self.frame_stack, 3))  # the target in the observed frames
+        self._seen_agents = np.zeros((self.frame_stack, 3))  # the agent in the observed frames
         self._sequence: list[list[CameraFrame]] | None = None
 
     @property
@@ -93,8 +108,11 @@ class MovingReacher3DEnv(Reacher3DEnv):
 
     def seen_target_positions(self) -> np.ndarray:
         """The target in the observed frames, oldest first, ``(frame_stack, 3)``."""
-        steps_back = np.arange(self.frame_stack, 0, -1)[:, None]
-        return self.target_pos - steps_back * self.velocity
+        return self._seen_targets.copy()
+
+    def seen_agent_positions(self) -> np.ndarray:
+        """The agent in the observed frames, oldest first, ``(frame_stack, 3)``."""
+        return self._seen_agents.copy()
 
     def _sample_trajectory(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x0, g, v)``: the whole trajectory ``g - j v, j <= MAX_FRAMES`` inside the workspace."""
@@ -114,6 +132,10 @@ class MovingReacher3DEnv(Reacher3DEnv):
         self.agent_pos, self.target_pos, self.velocity = self._sample_trajectory()
         self.radii = self.np_random.uniform(*self.radius_range, size=2)
         self._initial_distance = float(np.linalg.norm(self.target_pos - self.agent_pos))
+        steps_back = np.arange(self.frame_stack, 0, -1)[:, None]
+        self._seen_targets = self.target_pos - steps_back * self.velocity
+        self._seen_agents = np.tile(self.agent_pos, (self.frame_stack, 1))  # the agent waited at x0
+        self._steps = 0
         self._sequence = None
         self._update_scene()
         info = {"initial_distance": self._initial_distance, "speed": float(np.linalg.norm(self.velocity))}
@@ -121,9 +143,9 @@ class MovingReacher3DEnv(Reacher3DEnv):
 
     def _observation(self) -> np.ndarray:
         if self.obs_mode == "state":
+            frames = zip(self._seen_agents, self._seen_targets, strict=True)
             return np.concatenate(
-                [[*self.agent_pos, self.radii[0], *p, self.radii[1]] for p in self.seen_target_positions()],
-                dtype=np.float32,
+                [[*x, self.radii[0], *p, self.radii[1]] for x, p in frames], dtype=np.float32
             )
         images = [
             frame_to_image(frames[0], self.obs_mode, self.depth_range) for frames in self.render_sequence()
@@ -131,10 +153,21 @@ class MovingReacher3DEnv(Reacher3DEnv):
         return np.concatenate(images, axis=-1)
 
     def step(self, action):
-        self._sequence = None  # the agent moves: the observed frames are rendered again
-        obs, reward, terminated, truncated, info = super().step(action)
-        info["speed"] = float(np.linalg.norm(self.velocity))
-        return obs, reward, terminated, truncated, info
+        if self.episode_steps > 1:  # the chase: the agent stays in view
+            action = np.clip(action, (-WORKSPACE - self.agent_pos) / self.action_scale, 1.0)
+            action = np.clip(action, -1.0, (WORKSPACE - self.agent_pos) / self.action_scale)
+        info = {**self._move_agent(action), "speed": float(np.linalg.norm(self.velocity))}
+        self._steps += 1
+        # time passes: the target reaches the goal (the newest frame) and moves on
+        self._seen_targets = np.concatenate([self._seen_targets[1:], self.target_pos[None]])
+        self._seen_agents = np.concatenate([self._seen_agents[1:], self.agent_pos[None]])
+        self.target_pos, self.velocity = bounce(self.target_pos + self.velocity, self.velocity)
+        self._sequence = None
+        self._update_scene()
+        ended = self._steps >= self.episode_steps
+        # one step: the task ends (terminal); the chase: a time limit (truncation), as in DMC
+        terminated, truncated = ended and self.episode_steps == 1, ended and self.episode_steps > 1
+        return self._observation(), -info["distance"], terminated, truncated, info
 
     def render_camera_frames(self) -> list[CameraFrame]:
         """The last observed frame (never the goal, which the camera must not reveal)."""
@@ -143,16 +176,24 @@ class MovingReacher3DEnv(Reacher3DEnv):
     def render_sequence(self) -> list[list[CameraFrame]]:
         """The camera frames of the observed frames, oldest first (cached until the next reset)."""
         if self._sequence is None:
-            goal = self.target_pos.copy()
+            agent, goal = self.agent_pos.copy(), self.target_pos.copy()
             sequence = []
-            for position in self.seen_target_positions():
-                self.target_pos = position
+            for agent_then, target_then in zip(self._seen_agents, self._seen_targets, strict=True):
+                self.agent_pos, self.target_pos = agent_then, target_then
                 self._update_scene()
                 sequence.append([self.camera.render(self.data)])
-            self.target_pos = goal
+            self.agent_pos, self.target_pos = agent, goal
             self._update_scene()
             self._sequence = sequence
         return self._sequence
+
+
+def bounce(position: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reflect a position that left the workspace ``[-10, 10]^3`` back in, and its velocity with it
+    (speeds are below the workspace's width, so one reflection per axis suffices)."""
+    outside = np.abs(position) > WORKSPACE
+    wall = np.sign(position) * WORKSPACE
+    return np.where(outside, 2 * wall - position, position), np.where(outside, -velocity, velocity)
 
 
 def make_moving_reacher3d(
@@ -195,18 +236,21 @@ make_moving_reacher3d.default_num_points = _default_num_points  # type: ignore[a
 
 
 def reference_distances(episodes: int = 2000, seed: int = 0, **env_kwargs: Any) -> dict[str, float]:
-    """Mean final distance of three reference policies, to read results against.
+    """Mean distance per step of three reference policies, to read results against (the one-step task:
+    the final distance).
 
     - ``random``: uniform actions.
     - ``single_frame``: the best a policy that sees one frame can do, i.e. assume zero velocity and move
-      onto the last seen target (its distance is the speed, ``E||v||``).
-    - ``oracle``: moves onto the goal (0 unless the action bound stops it).
+      (as far as the action bound allows) onto the last seen target; in the one-step task its distance is
+      the speed, ``E||v||``.
+    - ``oracle``: moves onto the goal, as far as the action bound allows (0 in the one-step task).
 
     Computed from the env's state (no rendering); the same for every ``frame_stack``.
 
     :param episodes: episodes per policy.
     :param seed: seed of the first episode.
-    :param env_kwargs: passed to :class:`MovingReacher3DEnv` (``speed_range``, ``distance_range`` ...).
+    :param env_kwargs: passed to :class:`MovingReacher3DEnv` (``speed_range``, ``episode_steps``,
+        ``action_scale`` ...).
     """
     env = MovingReacher3DEnv(obs_mode="state", **env_kwargs)
     action_rng = np.random.default_rng(seed)
@@ -220,20 +264,28 @@ def reference_distances(episodes: int = 2000, seed: int = 0, **env_kwargs: Any) 
         total = 0.0
         for episode in range(episodes):
             env.reset(seed=seed + episode)
-            total += env.step(policy())[4]["distance"]
-        distances[name] = total / episodes
+            for _ in range(env.episode_steps):
+                total += env.step(np.clip(policy(), -1.0, 1.0))[4]["distance"]
+        distances[name] = total / (episodes * env.episode_steps)
     env.close()
     return distances
 
 
-def reference_returns(episodes: int = 2000) -> dict[str, float]:
-    """:func:`reference_distances` of the single-frame and oracle policies as mean returns (``-distance``),
-    named for tables and learning curves (the experiment runner computes the random policy itself)."""
-    distances = reference_distances(episodes)
+def reference_returns(episodes: int = 2000, **env_kwargs: Any) -> dict[str, float]:
+    """:func:`reference_distances` of the single-frame and oracle policies as mean returns (``-distance``
+    summed over an episode), named for tables and learning curves (the experiment runner computes the random
+    policy itself)."""
+    distances = reference_distances(episodes, **env_kwargs)
+    steps = env_kwargs.get("episode_steps", 1)
     return {
-        "best single-frame policy (zero velocity)": -distances["single_frame"],
-        "oracle": -distances["oracle"],
+        "best single-frame policy (zero velocity)": -steps * distances["single_frame"],
+        "oracle": -steps * distances["oracle"],
     }
+
+
+def chase_reference_returns(episodes: int = 500) -> dict[str, float]:
+    """:func:`reference_returns` of the chase task (:data:`CHASE_KWARGS`), for the experiment runner."""
+    return reference_returns(episodes, **CHASE_KWARGS)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -244,11 +296,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=2000, help="episodes per policy")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--speed", type=float, nargs=2, default=(3.0, 6.0), help="speed range, m per frame")
+    parser.add_argument("--chase", action="store_true", help="the multi-step chase task (CHASE_KWARGS)")
     args = parser.parse_args(argv)
-    distances = reference_distances(args.episodes, args.seed, speed_range=tuple(args.speed))
-    print(
-        f"MovingReacher3D references over {args.episodes} episodes (final distance, m; return = -distance):"
-    )
+    kwargs = CHASE_KWARGS if args.chase else {}
+    distances = reference_distances(args.episodes, args.seed, speed_range=tuple(args.speed), **kwargs)
+    what = "chase, mean distance per step" if args.chase else "final distance"
+    print(f"MovingReacher3D references over {args.episodes} episodes ({what}, m; reward = -distance):")
     for name, value in distances.items():
         print(f"  {name:>12}: {value:6.2f}")
 

@@ -165,17 +165,21 @@ class Reacher3DEnv(gym.Env):
         self._update_scene()
         return self._observation(), {"initial_distance": self._initial_distance}
 
-    def step(self, action):
+    def _move_agent(self, action) -> dict[str, Any]:
+        """Move the agent by ``action_scale * action``; the info of the step (``distance`` to the target)."""
         delta = self.action_scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         self.agent_pos = self.agent_pos + delta
         distance = float(np.linalg.norm(self.target_pos - self.agent_pos))
-        self._update_scene()
-        info = {
+        return {
             "distance": distance,
             "initial_distance": self._initial_distance,
             "is_success": distance <= float(self.radii.sum()),
         }
-        return self._observation(), -distance, True, False, info
+
+    def step(self, action):
+        info = self._move_agent(action)
+        self._update_scene()
+        return self._observation(), -info["distance"], True, False, info
 
     def render_camera_frames(self) -> list[CameraFrame]:
         """The fixed camera's RGB-D frame of the current state (cached until the next reset / step)."""

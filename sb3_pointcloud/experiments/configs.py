@@ -16,7 +16,7 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any
 
-from sb3_pointcloud.envs import DMC_FRAME_STACK
+from sb3_pointcloud.envs import CHASE_KWARGS, DMC_FRAME_STACK
 from sb3_pointcloud.experiments.hyperparams import merge_overrides
 from sb3_pointcloud.main import REACHER3D_HYPERPARAMS as MAIN_REACHER3D_HYPERPARAMS
 
@@ -260,6 +260,29 @@ def _temporal_agents() -> list[AgentConfig]:
     return agents
 
 
+#: The multi-step velocity task at CPU sizes: MovingReacher3D's chase (10 steps per episode, the agent must
+#: intercept the moving target), 64 points per frame, K = M = 1, a 10-step horizon's discount
+CHASE_TIMESTEPS = 20_000
+CHASE_ENV_KWARGS: dict[str, Any] = dict(CHASE_KWARGS, num_points=64)
+CHASE_OVERRIDES: dict[str, Any] = dict(K=1, M=1, gamma=0.9, learning_starts=500, buffer_size=CHASE_TIMESTEPS)
+
+
+def _chase_agents() -> list[AgentConfig]:
+    """DrQ one-hot PointNet with 1 and 2 frames and the temporal encoders with 2, on the chase task."""
+    agents = []
+    for name, encoder in TEMPORAL_ENCODERS.items():
+        encoder_kwargs = dict(policy_kwargs=dict(features_extractor_class=encoder))
+        overrides = merge_overrides(CHASE_OVERRIDES, encoder_kwargs)
+        for k in (1, 2) if encoder == "pointnet" else (2,):
+            label = f"DrQ {name} {k} frame{'s' if k > 1 else ''}"
+            agent = reacher3d_agent(
+                label, "pointcloud", augment=True, overrides=overrides, frame_stack=k, **CHASE_ENV_KWARGS
+            )
+            agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id()
+            agents.append(agent)
+    return agents
+
+
 # ----------------------------------------------------------------------------------------------- DMC
 #: Where the paper finds point clouds trailing images and blames frame stacking
 TEMPORAL_DMC_TASKS = (("cheetah", "run"), ("walker", "walk"))
@@ -493,6 +516,19 @@ def _experiments() -> dict[str, ExperimentConfig]:
                 reference_returns="sb3_pointcloud.envs.moving_reacher3d:reference_returns",
             ),
             **reacher,  # type: ignore[arg-type]
+        ),
+        ExperimentConfig(
+            name="temporal-chase",
+            description="A multi-step velocity task on the CPU: MovingReacher3D's chase (10 steps, intercept "
+            "the moving target), one-hot PointNet with 1 and 2 frames and the temporal encoders with 2.",
+            agents=_chase_agents(),
+            timesteps=CHASE_TIMESTEPS,
+            extra=dict(
+                reference_env=MOVING_REACHER3D_ID.replace("-v0", "-state-v0"),
+                reference_env_kwargs=CHASE_KWARGS,
+                reference_returns="sb3_pointcloud.envs.moving_reacher3d:chase_reference_returns",
+            ),
+            **{**reacher, "eval_episodes": 50, "smoothing": 20},  # type: ignore[arg-type]
         ),
         ExperimentConfig(
             name="maxpool",

@@ -158,7 +158,7 @@ def random_reference(exp: ExperimentConfig, out: Path) -> dict[str, float]:
     cache = out / "reference.json"
     if cache.exists():
         return json.loads(cache.read_text())
-    env = make_env(env_id)
+    env = make_env(env_id, exp.extra.get("reference_env_kwargs"))
     episodes = int(exp.extra.get("reference_episodes", 1000))
     result = evaluate(RandomAgent(env), env, episodes, info_keywords=exp.info_keywords)
     env.close()
