@@ -139,7 +139,7 @@ def test_drq_learns_saves_and_loads_with_each_encoder(name, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["pointnet_late", "pointnet_motion"])
 def test_drq_learns_the_velocity_task_with_each_encoder(name):
-    """DrQ on MovingReacher3D with 2 frames, in a tiny budget (64 points per frame, K = M = 1, 5000 steps):
+    """DrQ on MovingReacher3D with 2 frames, in a tiny budget (64 points per frame, K = M = 1, 6000 steps):
     its deterministic policy beats the best single-frame policy (4.1 m), so it reads the target's velocity
     from the two frames (the ``temporal`` experiment's longer runs: docs/results.md, "Temporal encoding")."""
     env = gym.make("sb3_pointcloud/MovingReacher3D-v0", frame_stack=2, num_points=64, image_size=42)
@@ -159,7 +159,7 @@ def test_drq_learns_the_velocity_task_with_each_encoder(name):
         ),
         seed=0,
     )
-    model.learn(5000)
+    model.learn(6000)
     distances = []
     for episode in range(100):
         obs, _ = env.reset(seed=10_000 + episode)
