@@ -186,3 +186,20 @@ def test_temporal_figure_and_gains_table(tmp_path, capsys):
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     # every encoder's row: 5.1 m with 1 frame, 2.6 m with 2, a gain of 2.50 m
     assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 4 and out.count("| 2.50 |") == 4
+
+
+def test_chase_figure_reads_the_mean_distance_per_step(tmp_path, capsys):
+    from sb3_pointcloud.experiments.configs import EXPERIMENTS
+    from sb3_pointcloud.experiments.temporal_figure import main
+
+    rows = {}
+    for agent in EXPERIMENTS["temporal-chase"].agents:
+        k = agent.env_kwargs["frame_stack"]
+        rows[agent.label] = {"eval_distance": [9.0, 9.0], "eval_return": [-60.0 / k, -60.0 / k - 2.0]}
+    summary = {"rows": rows, "references": {"random policy": -139.0, "best single-frame policy": -38.3}}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    main([str(tmp_path), "--experiment", "temporal-chase"])
+    out = capsys.readouterr().out
+    assert (tmp_path / "frames.png").stat().st_size > 10_000
+    # -return / 10 steps: 6.1 m per step with 1 frame, 3.1 m with 2 (the final-step distance is not used)
+    assert "| 6.10 ± 0.10 | 3.10 ± 0.10 | 3.00 |" in out and out.count("| - | 3.10 ± 0.10 | - |") == 2

@@ -1,9 +1,10 @@
-"""Figure and table of the ``temporal`` experiment: final distance against the number of frames, per encoder.
+"""Figure and table of the ``temporal`` experiments: distance against the number of frames, per encoder.
 
 ``python -m sb3_pointcloud.experiments.temporal_figure runs/temporal`` reads the ``summary.json`` the runner
 wrote and draws one line per encoder (mean ± std over seeds of the evaluation distance on MovingReacher3D),
 with the reference policies as horizontal lines, into ``frames.png``; it prints the table of the gains from
-1 to 2 frames that the issue's goals are about.
+1 to 2 frames that the issue's goals are about. ``--experiment temporal-chase`` does the same for the
+multi-step chase, where the distance is the mean per step (minus the return over the episode's steps).
 """
 
 from __future__ import annotations
@@ -34,16 +35,21 @@ def _encoder(agent: AgentConfig) -> str:
 def distances_by_frames(
     summary: dict[str, Any], experiment: str = "temporal"
 ) -> dict[str, dict[int, list[float]]]:
-    """``{encoder: {frames: [eval distance per seed]}}`` of the MovingReacher3D agents with finished runs."""
+    """``{encoder: {frames: [eval distance per seed]}}`` of the MovingReacher3D agents with finished runs
+    (the chase: the mean distance per step, ``-return / episode_steps``)."""
     table: dict[str, dict[int, list[float]]] = {}
     for agent in EXPERIMENTS[experiment].agents:
         row = summary["rows"].get(agent.label)
         if "MovingReacher3D" not in agent.env_id or not row or "eval_distance" not in row:
             continue
-        table.setdefault(_encoder(agent), {})[int(agent.env_kwargs["frame_stack"])] = list(
-            row["eval_distance"]
-        )
+        steps = episode_steps(agent)
+        values = row["eval_distance"] if steps == 1 else [-r / steps for r in row["eval_return"]]
+        table.setdefault(_encoder(agent), {})[int(agent.env_kwargs["frame_stack"])] = list(values)
     return table
+
+
+def episode_steps(agent: AgentConfig) -> int:
+    return int(agent.env_kwargs.get("episode_steps", 1))
 
 
 def gains_table(table: dict[str, dict[int, list[float]]]) -> str:
@@ -70,6 +76,7 @@ def plot_frames(summary: dict[str, Any], path: str | Path, experiment: str = "te
     import matplotlib.pyplot as plt
 
     table = distances_by_frames(summary, experiment)
+    steps = max(episode_steps(a) for a in EXPERIMENTS[experiment].agents if "MovingReacher3D" in a.env_id)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for encoder, by_k in table.items():
         ks = sorted(by_k)
@@ -79,11 +86,12 @@ def plot_frames(summary: dict[str, Any], path: str | Path, experiment: str = "te
     for i, (name, value) in enumerate(summary.get("references", {}).items()):
         if name.startswith("random"):
             continue  # ~21 m, off the useful scale; in the table
-        ax.axhline(-value, color="grey", linestyle=["--", ":"][i % 2], linewidth=1, label=name)
+        ax.axhline(-value / steps, color="grey", linestyle=["--", ":"][i % 2], linewidth=1, label=name)
     ax.set_xlabel("stacked frames")
     ax.set_xticks(sorted({k for by_k in table.values() for k in by_k}))
-    ax.set_ylabel("final distance to the goal (m), lower is better")
-    ax.set_title("MovingReacher3D: mean ± std over seeds")
+    what = "final distance to the goal" if steps == 1 else "mean distance per step"
+    ax.set_ylabel(f"{what} (m), lower is better")
+    ax.set_title(f"MovingReacher3D{' chase' if steps > 1 else ''}: mean ± std over seeds")
     ax.legend(fontsize=8)
     fig.tight_layout()
     path = Path(path)
@@ -99,10 +107,11 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("out", help="the experiment's output folder")
     parser.add_argument("--png", default=None, help="figure path (default <out>/frames.png)")
+    parser.add_argument("--experiment", default="temporal", choices=["temporal", "temporal-chase"])
     args = parser.parse_args(argv)
     summary = json.loads((Path(args.out) / "summary.json").read_text())
-    path = plot_frames(summary, args.png or Path(args.out) / "frames.png")
-    print(gains_table(distances_by_frames(summary)))
+    path = plot_frames(summary, args.png or Path(args.out) / "frames.png", args.experiment)
+    print(gains_table(distances_by_frames(summary, args.experiment)))
     print(f"figure: {path}")
 
 
