@@ -226,8 +226,8 @@ def test_downsampling_env_split():
     env.close()
 
 
-def test_temporal_experiments_cover_the_encoders_and_frame_counts():
-    from sb3_pointcloud.experiments.runner import make_env
+def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
+    from sb3_pointcloud.experiments.runner import make_env, random_reference
 
     exp = EXPERIMENTS["temporal"]
     frames = {}
@@ -248,5 +248,18 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts():
     env = make_env(agent.env_id, agent_hyperparams(agent)[1]["env_kwargs"])
     assert env.observation_space.layout.frame_stack == 3 and env.observation_space.shape == (3 * (64 + 21), 9)
     env.close()
+    # the chase: 10-step episodes of 2 frames, its references scaled to returns
+    chase = EXPERIMENTS["temporal-chase"]
+    agent = next(a for a in chase.agents if a.label == "DrQ PointNet late fusion 2 frames")
+    hp, settings, _ = agent_hyperparams(agent)
+    assert hp["gamma"] == 0.9 and hp["policy_kwargs"]["features_extractor_class"] == "pointnet_late"
+    env = make_env(agent.env_id, settings["env_kwargs"])
+    assert env.observation_space.shape == (2 * 64, 8) and env.unwrapped.episode_steps == 10
+    env.close()
+    assert set(random_reference(chase, tmp_path)) == {
+        "random policy (1000 episodes)",
+        "best single-frame policy (zero velocity)",
+        "oracle",
+    }
     for task in ("cheetah-run", "walker-walk"):
         assert EXPERIMENTS[f"temporal-{task}"].gpu_sized
