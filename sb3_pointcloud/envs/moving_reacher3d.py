@@ -110,10 +110,6 @@ class MovingReacher3DEnv(Reacher3DEnv):
         """The target in the observed frames, oldest first, ``(frame_stack, 3)``."""
         return self._seen_targets.copy()
 
-    def seen_agent_positions(self) -> np.ndarray:
-        """The agent in the observed frames, oldest first, ``(frame_stack, 3)``."""
-        return self._seen_agents.copy()
-
     def _sample_trajectory(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x0, g, v)``: the whole trajectory ``g - j v, j <= MAX_FRAMES`` inside the workspace."""
         d_min, d_max = self.distance_range
@@ -154,8 +150,11 @@ class MovingReacher3DEnv(Reacher3DEnv):
 
     def step(self, action):
         if self.episode_steps > 1:  # the chase: the agent stays in view
-            action = np.clip(action, (-WORKSPACE - self.agent_pos) / self.action_scale, 1.0)
-            action = np.clip(action, -1.0, (WORKSPACE - self.agent_pos) / self.action_scale)
+            action = np.clip(
+                action,
+                (-WORKSPACE - self.agent_pos) / self.action_scale,
+                (WORKSPACE - self.agent_pos) / self.action_scale,
+            )
         info = {**self._move_agent(action), "speed": float(np.linalg.norm(self.velocity))}
         self._steps += 1
         # time passes: the target reaches the goal (the newest frame) and moves on
@@ -265,7 +264,7 @@ def reference_distances(episodes: int = 2000, seed: int = 0, **env_kwargs: Any) 
         for episode in range(episodes):
             env.reset(seed=seed + episode)
             for _ in range(env.episode_steps):
-                total += env.step(np.clip(policy(), -1.0, 1.0))[4]["distance"]
+                total += env.step(policy())[4]["distance"]  # the env clips to the action bound
         distances[name] = total / (episodes * env.episode_steps)
     env.close()
     return distances

@@ -225,7 +225,14 @@ MORE_AUGMENTATION_AGENTS = [
 
 # ---------------------------------------------------------------------------------------------- temporal
 MOVING_REACHER3D_ID = "sb3_pointcloud/MovingReacher3D-v0"
+
+
 #: The temporal encoders (:mod:`sb3_pointcloud.common.temporal`) beside the paper's one-hot early fusion
+def frames_label(k: int) -> str:
+    """``"1 frame"``, ``"2 frames"``...: the frame count in agent labels."""
+    return f"{k} frame{'s' if k > 1 else ''}"
+
+
 TEMPORAL_ENCODERS = {
     "PointNet one-hot": "pointnet",
     "PointNet late fusion": "pointnet_late",
@@ -240,14 +247,14 @@ def _temporal_agents() -> list[AgentConfig]:
     ``reacher3d`` experiment (its runs can be reused), to check they do not regress."""
     agents = []
     for k in TEMPORAL_FRAMES[:2]:
-        agent = reacher3d_agent(f"DrQ RGB-D CNN {k} frame{'s' if k > 1 else ''}", "rgbd", augment=True)
+        agent = reacher3d_agent(f"DrQ RGB-D CNN {frames_label(k)}", "rgbd", augment=True)
         agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id("rgbd")
         agent.env_kwargs = {**agent.env_kwargs, "frame_stack": k}
         agents.append(agent)
     for name, encoder in TEMPORAL_ENCODERS.items():
         overrides = dict(policy_kwargs=dict(features_extractor_class=encoder))
         for k in TEMPORAL_FRAMES:
-            label = f"DrQ {name} {k} frame{'s' if k > 1 else ''}"
+            label = f"DrQ {name} {frames_label(k)}"
             agent = reacher3d_agent(label, "pointcloud", augment=True, overrides=overrides, frame_stack=k)
             agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id()
             agents.append(agent)
@@ -274,7 +281,7 @@ def _chase_agents() -> list[AgentConfig]:
         encoder_kwargs = dict(policy_kwargs=dict(features_extractor_class=encoder))
         overrides = merge_overrides(CHASE_OVERRIDES, encoder_kwargs)
         for k in (1, 2) if encoder == "pointnet" else (2,):
-            label = f"DrQ {name} {k} frame{'s' if k > 1 else ''}"
+            label = f"DrQ {name} {frames_label(k)}"
             agent = reacher3d_agent(
                 label, "pointcloud", augment=True, overrides=overrides, frame_stack=k, **CHASE_ENV_KWARGS
             )
@@ -341,7 +348,7 @@ def _frame_stack_agents() -> list[AgentConfig]:
     for domain, task in (("cheetah", "run"), ("walker", "walk")):
         for obs_mode, name in (("pointcloud", "PointNet"), ("rgb", "CNN RGB")):
             for k in (1, 2):
-                label = f"{domain}-{task} SAC {name} {k} frame{'s' if k > 1 else ''}"
+                label = f"{domain}-{task} SAC {name} {frames_label(k)}"
                 agent = dmc_agent(label, domain, task, obs_mode, augment=False, frame_stack=k)
                 agent.timesteps = _dmc_budget(domain, task)
                 agents.append(agent)
@@ -369,7 +376,7 @@ def _multistep_agents() -> list[AgentConfig]:
     agents = []
     for name, encoder in TEMPORAL_ENCODERS.items():
         for k in (1, 3) if encoder == "pointnet" else (3,):
-            frames = f"{k} frame{'s' if k > 1 else ''}"
+            frames = frames_label(k)
             agent = dmc_agent(
                 f"DrQ {name} {frames}",
                 *MULTISTEP_TASK,
@@ -392,7 +399,7 @@ def _temporal_dmc_agents(domain: str, task: str) -> list[AgentConfig]:
     """DrQ RGB CNN and one-hot PointNet with 1 and 2 frames, late-fusion and motion PointNet with 2."""
     agents = []
     for k in (1, 2):
-        frames = f"{k} frame{'s' if k > 1 else ''}"
+        frames = frames_label(k)
         agents.append(dmc_agent(f"DrQ CNN RGB {frames}", domain, task, "rgb", augment=True, frame_stack=k))
         agents.append(
             dmc_agent(f"DrQ PointNet one-hot {frames}", domain, task, "pointcloud", True, frame_stack=k)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_pointcloud.experiments.configs import EXPERIMENTS, AgentConfig
+from sb3_pointcloud.experiments.configs import EXPERIMENTS, AgentConfig, frames_label
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
 
 ENCODER_NAMES = {
@@ -56,9 +56,7 @@ def gains_table(table: dict[str, dict[int, list[float]]]) -> str:
     """Markdown: mean distance per frame count and the gain (reduction) from 1 to 2 frames, per encoder."""
     frames = sorted({k for by_k in table.values() for k in by_k})
     lines = [
-        "| encoder | "
-        + " | ".join(f"{k} frame{'s' if k > 1 else ''} (m)" for k in frames)
-        + " | gain 1 → 2 (m) |",
+        "| encoder | " + " | ".join(f"{frames_label(k)} (m)" for k in frames) + " | gain 1 → 2 (m) |",
         "|---|" + "---|" * (len(frames) + 1),
     ]
     for encoder, by_k in table.items():
