@@ -275,8 +275,15 @@ CHASE_OVERRIDES: dict[str, Any] = dict(K=1, M=1, gamma=0.9, learning_starts=500,
 
 
 def _chase_agents() -> list[AgentConfig]:
-    """DrQ one-hot PointNet with 1 and 2 frames and the temporal encoders with 2, on the chase task."""
+    """DrQ RGB-D CNN and one-hot PointNet with 1 and 2 frames, the temporal encoders with 2, on the chase."""
     agents = []
+    for k in (1, 2):
+        agent = reacher3d_agent(
+            f"DrQ RGB-D CNN {frames_label(k)}", "rgbd", augment=True, overrides=CHASE_OVERRIDES, frame_stack=k
+        )
+        agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id("rgbd")
+        agent.env_kwargs = {**agent.env_kwargs, **CHASE_KWARGS}
+        agents.append(agent)
     for name, encoder in TEMPORAL_ENCODERS.items():
         encoder_kwargs = dict(policy_kwargs=dict(features_extractor_class=encoder))
         overrides = merge_overrides(CHASE_OVERRIDES, encoder_kwargs)
@@ -371,9 +378,26 @@ MULTISTEP_CPU_OVERRIDES: dict[str, Any] = dict(
 )
 
 
+#: The CNN's share of those sizes (its encoder keeps the zoo file's)
+MULTISTEP_CNN_OVERRIDES: dict[str, Any] = dict(
+    batch_size=32, K=1, M=1, buffer_size=MULTISTEP_TIMESTEPS, policy_kwargs=dict(net_arch=[256, 256])
+)
+
+
 def _multistep_agents() -> list[AgentConfig]:
-    """DrQ one-hot PointNet with 1 and 3 frames, the temporal encoders with 3, on cartpole-balance."""
+    """DrQ RGB-D CNN and one-hot PointNet with 1 and 3 frames, the temporal encoders with 3, on
+    cartpole-balance."""
     agents = []
+    for k in (1, 3):
+        agent = dmc_agent(
+            f"DrQ RGB-D CNN {frames_label(k)}", *MULTISTEP_TASK, "rgbd", True, frame_stack=k, action_repeat=8
+        )
+        agent.env_id, agent.hyperparams_key = "sb3_pointcloud.envs.dmc:make_dmc", "default"
+        agent.env_kwargs = dict(
+            domain=MULTISTEP_TASK[0], task=MULTISTEP_TASK[1], obs_mode="rgbd", **agent.env_kwargs
+        )
+        agent.overrides = merge_overrides(agent.overrides, MULTISTEP_CNN_OVERRIDES)
+        agents.append(agent)
     for name, encoder in TEMPORAL_ENCODERS.items():
         for k in (1, 3) if encoder == "pointnet" else (3,):
             frames = frames_label(k)
@@ -527,7 +551,7 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ExperimentConfig(
             name="temporal-chase",
             description="A multi-step velocity task on the CPU: MovingReacher3D's chase (10 steps, intercept "
-            "the moving target), one-hot PointNet with 1 and 2 frames and the temporal encoders with 2.",
+            "the moving target), the RGB-D CNN and one-hot PointNet with 1 and 2 frames, the temporal encoders with 2.",
             agents=_chase_agents(),
             timesteps=CHASE_TIMESTEPS,
             extra=dict(
@@ -601,7 +625,7 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ExperimentConfig(
             name="temporal-cartpole-balance",
             description="A multi-step velocity task on the CPU: cartpole-balance from point clouds alone, "
-            "1 vs 3 frames for one-hot PointNet and 3 for the temporal encoders (CPU-sized networks).",
+            "1 vs 3 frames for the RGB-D CNN and one-hot PointNet, 3 for the temporal encoders (CPU-sized networks).",
             agents=_multistep_agents(),
             timesteps=MULTISTEP_TIMESTEPS,
             normalize=(0.0, 1000.0),
