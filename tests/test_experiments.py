@@ -244,9 +244,17 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
     }
     assert "sb3_pointcloud.envs.moving_reacher3d:reference_returns" == exp.extra["reference_returns"]
     # the multi-step task builds (cartpole-balance is not a registered id) and stacks 3 frames
-    agent = EXPERIMENTS["temporal-cartpole-balance"].agents[1]
+    cartpole = {a.label: a for a in EXPERIMENTS["temporal-cartpole-balance"].agents}
+    agent = cartpole["DrQ PointNet one-hot 3 frames"]
     env = make_env(agent.env_id, agent_hyperparams(agent)[1]["env_kwargs"])
     assert env.observation_space.layout.frame_stack == 3 and env.observation_space.shape == (3 * (64 + 21), 9)
+    env.close()
+    # ... and the CNN the same 3 frames of RGB-D along channels, with the same batch and heads
+    agent = cartpole["DrQ RGB-D CNN 3 frames"]
+    hp, settings, _ = agent_hyperparams(agent)
+    assert hp["policy_kwargs"]["features_extractor_class"] == "cnn" and hp["batch_size"] == 32
+    env = make_env(agent.env_id, settings["env_kwargs"])
+    assert env.observation_space.shape == (84, 84, 3 * 4)
     env.close()
     # the chase: 10-step episodes of 2 frames, its references scaled to returns
     chase = EXPERIMENTS["temporal-chase"]
@@ -255,6 +263,12 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
     assert hp["gamma"] == 0.9 and hp["policy_kwargs"]["features_extractor_class"] == "pointnet_late"
     env = make_env(agent.env_id, settings["env_kwargs"])
     assert env.observation_space.shape == (2 * 64, 8) and env.unwrapped.episode_steps == 10
+    env.close()
+    cnn = next(a for a in chase.agents if a.label == "DrQ RGB-D CNN 2 frames")
+    hp, settings, _ = agent_hyperparams(cnn)
+    assert hp["gamma"] == 0.9 and hp["policy_kwargs"]["features_extractor_class"] == "cnn"
+    env = make_env(cnn.env_id, settings["env_kwargs"])
+    assert env.observation_space.shape == (42, 42, 2 * 4) and env.unwrapped.episode_steps == 10
     env.close()
     assert set(random_reference(chase, tmp_path)) == {
         "random policy (1000 episodes)",

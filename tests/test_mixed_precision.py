@@ -10,6 +10,7 @@ from envs import TINY, RandomImageEnv, make_env
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
+from sb3_pointcloud.common import torch_layers
 from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
@@ -84,3 +85,41 @@ def test_unsupported_mixed_precision_is_refused():
         SparseConvExtractor(SPACE, backend="spconv", mixed_precision="bf16")
     with pytest.raises(ValueError, match="needs an extractor that supports it"):
         DrQ("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(mixed_precision="bf16"), **TINY)
+
+
+def test_auto_precision_is_bf16_for_pointnet_on_a_cpu_with_bf16_units(monkeypatch, tmp_path):
+    model = DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=dict(net_arch=[16]), **TINY)
+    assert model.policy.mixed_precision == "auto"
+    encoder = model.critic.features_extractor
+    assert encoder.requested_precision == "auto"
+    units, compiler = torch_layers.cpu_has_bf16_units(), torch_layers.have_cpp_compiler()
+    expected = ("bf16", compiler) if units else (None, False)
+    assert (encoder.mixed_precision, encoder.compile_passes) == expected
+    model.learn(total_timesteps=32)
+    # the choice is made per batch device: fp32 on GPUs and on CPUs without the units
+    assert torch_layers.resolve_auto_precision(th.device("cuda")) == (None, False)
+    monkeypatch.setattr(torch_layers, "cpu_has_bf16_units", lambda: False)
+    encoder(th.as_tensor(model.observation_space.sample()[None]))
+    assert (encoder.mixed_precision, encoder.compile_passes) == (None, False)
+    model.save(tmp_path / "m.zip")
+    loaded = DrQ.load(tmp_path / "m.zip", device="cpu")
+    assert loaded.critic.features_extractor.requested_precision == "auto"
+
+
+def test_auto_precision_leaves_other_extractors_and_explicit_choices_alone():
+    sparse_kwargs = dict(features_extractor_class="sparseconv", net_arch=[16])
+    sparse = DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=sparse_kwargs, **TINY)
+    assert sparse.critic.features_extractor.mixed_precision is None  # bf16 parity not measured there
+    image = DrQ("CnnPolicy", RandomImageEnv(), policy_kwargs=dict(net_arch=[16]), **TINY)
+    assert image.critic.features_extractor.mixed_precision is None
+    for policy_kwargs in (
+        dict(mixed_precision=None),
+        dict(features_extractor_kwargs=dict(mixed_precision=None)),
+    ):
+        fp32 = DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=policy_kwargs, **TINY)
+        assert fp32.critic.features_extractor.mixed_precision is None
+        assert fp32.critic.features_extractor.compile_passes is False
+    eager = PointNetExtractor(SPACE, mixed_precision="auto", compile_passes=False)
+    assert eager.compile_passes is False
+    with pytest.raises(ValueError, match="mixed_precision must be"):
+        SparseConvExtractor(SPACE, mixed_precision="auto")

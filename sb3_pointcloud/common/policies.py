@@ -23,6 +23,8 @@ from torch import nn
 
 from sb3_pointcloud.common.checks import check_finite_observation
 from sb3_pointcloud.common.torch_layers import (
+    AUTO_PRECISION,
+    PointNetExtractor,
     check_mixed_precision,
     default_extractor_class,
     get_extractor_class,
@@ -100,7 +102,10 @@ class PointCloudPolicy(SACPolicy):
 
     :param log_std_bounds: ``(min, max)`` of the actor's ``log_std`` (paper: ``(-10, 2)``).
     :param mixed_precision: ``"bf16"``: the features extractor runs under bf16 autocast (fp32 master
-        weights, fp32 features, so the actor / critic heads, losses and targets stay fp32); ``None``: fp32.
+        weights, fp32 features, so the actor / critic heads, losses and targets stay fp32); ``None``: fp32;
+        ``"auto"`` (default): bf16 with compiled passes for PointNet on a CPU with bf16 matrix units (AMX /
+        AVX512-BF16), where bf16 is measured to train as well and 2x faster; fp32 for the other extractors,
+        other CPUs and GPUs (:func:`~sb3_pointcloud.common.torch_layers.resolve_auto_precision`).
     :param kwargs: the other parameters are those of :class:`~stable_baselines3.sac.policies.SACPolicy`.
     """
 
@@ -123,13 +128,20 @@ class PointCloudPolicy(SACPolicy):
         n_critics: int = 2,
         share_features_extractor: bool = False,
         log_std_bounds: tuple[float, float] = LOG_STD_BOUNDS,
-        mixed_precision: str | None = None,
+        mixed_precision: str | None = AUTO_PRECISION,
     ):
         if features_extractor_class is None:
             features_extractor_class = self.default_extractor_class(observation_space)
         features_extractor_class = get_extractor_class(features_extractor_class)
-        self.mixed_precision = check_mixed_precision(mixed_precision)
-        if mixed_precision is not None:
+        self.mixed_precision = check_mixed_precision(mixed_precision, allow_auto=True)
+        if mixed_precision == AUTO_PRECISION:
+            # where it is measured: PointNet; the extractor's own kwargs win
+            if issubclass(features_extractor_class, PointNetExtractor):
+                features_extractor_kwargs = {
+                    "mixed_precision": AUTO_PRECISION,
+                    **(features_extractor_kwargs or {}),
+                }
+        elif mixed_precision is not None:
             if "mixed_precision" not in inspect.signature(features_extractor_class).parameters:
                 raise ValueError(
                     f"mixed_precision={mixed_precision!r} needs an extractor that supports it (PointNet, the "

@@ -17,6 +17,9 @@ channel (xyz, rgb, segmentation, frame one-hot) is a per-point input feature.
 from __future__ import annotations
 
 import contextlib
+import functools
+import os
+import shutil
 from collections.abc import Sequence
 from typing import Any
 
@@ -75,14 +78,42 @@ def mlp_ln(in_dim: int, dims: Sequence[int], last_activation: bool = False) -> n
 MIXED_PRECISION_DTYPES: dict[str, th.dtype] = {"bf16": th.bfloat16}
 
 
-def check_mixed_precision(mixed_precision: str | None) -> str | None:
-    """``None`` (fp32) or a key of :data:`MIXED_PRECISION_DTYPES`, else a ``ValueError``."""
-    if mixed_precision is not None and mixed_precision not in MIXED_PRECISION_DTYPES:
-        raise ValueError(
-            f"mixed_precision must be None (fp32) or one of {sorted(MIXED_PRECISION_DTYPES)}, "
-            f"got {mixed_precision!r}"
-        )
+#: ``mixed_precision="auto"``: bf16 where it is measured to train as well as fp32 and faster (PointNet on a
+#: CPU with bf16 matrix units, docs/results.md "bf16 mixed precision"), fp32 elsewhere
+AUTO_PRECISION = "auto"
+
+
+def check_mixed_precision(mixed_precision: str | None, allow_auto: bool = False) -> str | None:
+    """``None`` (fp32), a key of :data:`MIXED_PRECISION_DTYPES` or (with ``allow_auto``) ``"auto"``, else a
+    ``ValueError``."""
+    allowed = [*MIXED_PRECISION_DTYPES, *([AUTO_PRECISION] if allow_auto else [])]
+    if mixed_precision is not None and mixed_precision not in allowed:
+        raise ValueError(f"mixed_precision must be None (fp32) or one of {allowed}, got {mixed_precision!r}")
     return mixed_precision
+
+
+@functools.cache
+def cpu_has_bf16_units() -> bool:
+    """Whether this CPU has bf16 matrix units (Intel AMX or AVX512-BF16), where bf16 matmuls run several
+    times faster than fp32; elsewhere bf16 is emulated and slower."""
+    try:
+        return bool(th.cpu._is_amx_tile_supported() or th.cpu._is_avx512_bf16_supported())
+    except AttributeError:  # private helpers of torch.cpu, absent in some builds
+        return False
+
+
+@functools.cache
+def have_cpp_compiler() -> bool:
+    """Whether ``torch.compile``'s CPU backend finds a C++ compiler (``$CXX``, ``g++`` or ``clang++``)."""
+    return any(shutil.which(c) for c in (os.environ.get("CXX", ""), "g++", "clang++") if c)
+
+
+def resolve_auto_precision(device: th.device) -> tuple[str | None, bool]:
+    """``mixed_precision="auto"`` on ``device``: ``("bf16", compile_passes)`` on a CPU with bf16 matrix units
+    (the passes compiled when a C++ compiler is there), else ``(None, False)`` (fp32)."""
+    if device.type == "cpu" and cpu_has_bf16_units():
+        return "bf16", have_cpp_compiler()
+    return None, False
 
 
 def autocast(mixed_precision: str | None, device: th.device) -> contextlib.AbstractContextManager:
@@ -128,14 +159,18 @@ class PointNetExtractor(BaseFeaturesExtractor):
     :param fused_pool: the fast pooling above; ``False`` runs the plain reference (per-point features with
         autograd, then ``amax``): same numbers, slower.
     :param mixed_precision: ``"bf16"`` runs the encoder under bf16 autocast (fp32 weights, fp32 output
-        features, so the heads, losses and targets stay fp32); ``None``: fp32.
+        features, so the heads, losses and targets stay fp32); ``None``: fp32; ``"auto"`` (the default of
+        :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`): bf16 with compiled passes on a CPU with
+        bf16 matrix units (AMX / AVX512-BF16) and a C++ compiler, fp32 on other CPUs and on GPUs, decided by
+        the device of each batch (:func:`resolve_auto_precision`).
     :param compile_passes: run the no-autograd passes over all points (the argmax search of training,
         target and acting features) through ``torch.compile``: LayerNorm, ReLU, the dtype casts and the
         max-pool fuse into a few loops around the matmuls, in the extractor's dtype (bf16 with
         ``mixed_precision="bf16"``). Same numbers up to rounding; the first pass of each chunk shape
         compiles (seconds to a minute on CPU, cached on disk by PyTorch across runs); past PyTorch's
         recompile limit (``torch._dynamo.config.recompile_limit``, 8 graphs: a shape, dtype and
-        max/argmax each) new shapes run eagerly. ``fused_pool`` only.
+        max/argmax each) new shapes run eagerly. ``fused_pool`` only. ``None`` (default): ``False``, or with
+        ``mixed_precision="auto"`` whatever that picks.
     """
 
     def __init__(
@@ -145,26 +180,40 @@ class PointNetExtractor(BaseFeaturesExtractor):
         mlp_dims: Sequence[int] = (64, 128, 256),
         fused_pool: bool = True,
         mixed_precision: str | None = None,
-        compile_passes: bool = False,
+        compile_passes: bool | None = None,
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
-        self.mixed_precision = check_mixed_precision(mixed_precision)
         if compile_passes and not fused_pool:
             raise ValueError("compile_passes=True needs fused_pool=True (it compiles that pool's passes)")
-        self.compile_passes = compile_passes
+        # what was asked; ``mixed_precision`` / ``compile_passes`` are what runs (``"auto"``: per device)
+        self.requested_precision = check_mixed_precision(mixed_precision, allow_auto=True)
+        self.requested_compile = compile_passes
+        self.fused_pool = fused_pool
+        self.use_precision_of(th.device("cpu"))
         dims = list(mlp_dims)
         # all layers but the last (each followed by LayerNorm + ReLU), then the last one (no activation)
         self.point_mlp = mlp_ln(space.shape[1], dims[:-1], last_activation=True)
         self.point_out = nn.Linear(dims[-2] if len(dims) > 1 else space.shape[1], dims[-1])
-        self.fused_pool = fused_pool
         self.head = nn.Sequential(nn.Linear(dims[-1], features_dim), nn.LayerNorm(features_dim))
 
     def point_features(self, points: th.Tensor) -> th.Tensor:
         """Per-point features before the max-pool, ``(B, N, mlp_dims[-1])``."""
         return self.point_out(self.point_mlp(points))
 
+    def use_precision_of(self, device: th.device) -> None:
+        """Set ``mixed_precision`` and ``compile_passes`` for batches on ``device`` (``"auto"``: see
+        :func:`resolve_auto_precision`; otherwise the constructor's values)."""
+        if self.requested_precision == AUTO_PRECISION:
+            self.mixed_precision, compile_auto = resolve_auto_precision(device)
+            compile_auto = compile_auto and self.fused_pool
+        else:
+            self.mixed_precision, compile_auto = self.requested_precision, False
+        self.compile_passes = compile_auto if self.requested_compile is None else self.requested_compile
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        if self.requested_precision == AUTO_PRECISION:
+            self.use_precision_of(observations.device)
         with autocast(self.mixed_precision, observations.device):
             features = self._pooled_features(observations)
         return features.float()

@@ -21,7 +21,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_pointcloud.common.policies import LOG_STD_BOUNDS, PointCloudActor, PointCloudPolicy
-from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointCloudDictExtractor
+from sb3_pointcloud.common.torch_layers import AUTO_PRECISION, DrQCNNExtractor, PointCloudDictExtractor
 
 #: DrQ's actor and critic MLPs: 2 hidden layers of 1024 units.
 DRQ_NET_ARCH = [1024, 1024]
@@ -61,7 +61,7 @@ class DrQPolicy(PointCloudPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         log_std_bounds: tuple[float, float] = LOG_STD_BOUNDS,
-        mixed_precision: str | None = None,
+        mixed_precision: str | None = AUTO_PRECISION,
     ):
         super().__init__(
             observation_space,

@@ -209,7 +209,11 @@ DRQ_SPARSECONV_ROTATE = reacher3d_agent(
 ROBUSTNESS_SHIFTS: dict[str, Any] = dict(
     point_shifts=[0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 4.0], pixel_shifts=[0, 1, 2, 4, 8], n_observations=256
 )
-#: DrQ PointNet with its encoder in bf16 (mixed precision), for the learning-parity check
+#: The learning-parity check of bf16 mixed precision: DrQ PointNet in fp32 (the default is bf16 on CPUs with
+#: bf16 matrix units since this check) and with its encoder in bf16
+DRQ_POINTNET_FP32 = reacher3d_agent(
+    "DrQ PointNet fp32", "pointcloud", augment=True, overrides=dict(policy_kwargs=dict(mixed_precision=None))
+)
 DRQ_POINTNET_BF16 = reacher3d_agent(
     "DrQ PointNet bf16",
     "pointcloud",
@@ -521,7 +525,7 @@ def _experiments() -> dict[str, ExperimentConfig]:
             name="mixed-precision",
             description="Learning parity of bf16 mixed precision: DrQ PointNet with its encoder in bf16 vs "
             "fp32 (not in the paper).",
-            agents=[DRQ_POINTNET, DRQ_POINTNET_BF16],
+            agents=[DRQ_POINTNET_FP32, DRQ_POINTNET_BF16],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,
             **reacher,  # type: ignore[arg-type]
@@ -551,7 +555,8 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ExperimentConfig(
             name="temporal-chase",
             description="A multi-step velocity task on the CPU: MovingReacher3D's chase (10 steps, intercept "
-            "the moving target), the RGB-D CNN and one-hot PointNet with 1 and 2 frames, the temporal encoders with 2.",
+            "the moving target), the RGB-D CNN and one-hot PointNet with 1 and 2 frames, the temporal "
+            "encoders with 2.",
             agents=_chase_agents(),
             timesteps=CHASE_TIMESTEPS,
             extra=dict(
@@ -625,7 +630,8 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ExperimentConfig(
             name="temporal-cartpole-balance",
             description="A multi-step velocity task on the CPU: cartpole-balance from point clouds alone, "
-            "1 vs 3 frames for the RGB-D CNN and one-hot PointNet, 3 for the temporal encoders (CPU-sized networks).",
+            "1 vs 3 frames for the RGB-D CNN and one-hot PointNet, 3 for the temporal encoders (CPU-sized "
+            "networks).",
             agents=_multistep_agents(),
             timesteps=MULTISTEP_TIMESTEPS,
             normalize=(0.0, 1000.0),
