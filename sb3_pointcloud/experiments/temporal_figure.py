@@ -81,10 +81,11 @@ def plot_frames(summary: dict[str, Any], path: str | Path, experiment: str = "te
         means = [np.mean(by_k[k]) for k in ks]
         stds = [np.std(by_k[k]) for k in ks]
         ax.errorbar(ks, means, yerr=stds, marker="o", capsize=3, label=ENCODER_NAMES.get(encoder, encoder))
+    worst = max((np.mean(v) for by_k in table.values() for v in by_k.values()), default=0.0)
     for i, (name, value) in enumerate(summary.get("references", {}).items()):
-        if name.startswith("random"):
-            continue  # ~21 m, off the useful scale; in the table
-        ax.axhline(-value / steps, color="grey", linestyle=["--", ":"][i % 2], linewidth=1, label=name)
+        if name.startswith("random") and -value / steps > 1.2 * worst:
+            continue  # far above every agent, off the useful scale; in the table
+        ax.axhline(-value / steps, color="grey", linestyle=["--", ":", "-."][i % 3], linewidth=1, label=name)
     ax.set_xlabel("stacked frames")
     ax.set_xticks(sorted({k for by_k in table.values() for k in by_k}))
     what = "final distance to the goal" if steps == 1 else "mean distance per step"
