@@ -10,8 +10,9 @@ PY=${PYTHON:-python3}
 VENV=${VENV:-.venv}
 TORCH_VERSION=2.13.0
 # slurmctld slurmd slurm-client munge: the one-node Slurm the cluster-launcher tests start (docs/cluster.md)
+# g++ python3-dev: torch.compile's CPU backend, for the compiled PointNet passes of the bf16 default
 APT_PACKAGES=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2 libosmesa6 postgresql
-  slurmctld slurmd slurm-client munge)
+  slurmctld slurmd slurm-client munge g++ python3-dev)
 
 have_all_debs() {
   for p in "$@"; do dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || return 1; done

@@ -20,6 +20,7 @@ import contextlib
 import functools
 import os
 import shutil
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -307,6 +308,8 @@ def _max_over_points(
 
 
 _compiled_max_over_points: Any = None
+#: the first error of a compiled pass, after which every pass runs eagerly
+_compile_failure: Exception | None = None
 
 
 def _compiled_pool() -> Any:
@@ -363,10 +366,22 @@ class LowPrecisionMLP:
             return _mlp_in_one_dtype(points.reshape(-1, points.shape[-1]), self.layers, self.out_weight_t)
 
     def _pool(self, points: th.Tensor, indices: bool) -> th.Tensor:
+        global _compile_failure
         use_compiled = self.compiled and self.compiled_samples in (None, points.shape[0])
-        pool = _compiled_pool() if use_compiled else _max_over_points
         with th.autocast(device_type=points.device.type, enabled=False):
-            return pool(points, self.layers, self.out_weight_t, indices)
+            if use_compiled and _compile_failure is None:
+                try:
+                    return _compiled_pool()(points, self.layers, self.out_weight_t, indices)
+                except Exception as error:  # no working toolchain (e.g. Python headers missing): run eagerly
+                    _compile_failure = error
+                    warnings.warn(
+                        f"compile_passes: torch.compile failed ({type(error).__name__}: {error}); PointNet's "
+                        "passes run eagerly from now on (same numbers, slower). Install a C++ compiler and "
+                        "the Python headers, or pass features_extractor_kwargs=dict(compile_passes=False).",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
+            return _max_over_points(points, self.layers, self.out_weight_t, indices)
 
     def max_over_points(self, points: th.Tensor) -> th.Tensor:
         """``(B, N, C_in)`` -> ``(B, C_out)`` max over the points of the pre-bias features, in ``dtype``."""
