@@ -23,14 +23,13 @@ DMC_WHEELS=(mujoco==4.0.1 mujoco-core==4.0.1 dm_control==1.0.52 dm-env==2.0 dm-t
   glfw==2.11.1)
 if [ "${1:-}" = "fetch" ]; then
   grep -qx '/.whl/' .git/info/exclude 2>/dev/null || echo '/.whl/' >> .git/info/exclude
-  python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
-    --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \
-    -d .whl "${WHEELS[@]}"
+  # the GPU image's interpreter and platform
+  py312=(--no-deps --only-binary=:all: --python-version 3.12 --implementation cp
+    --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64)
+  python3 -m pip download -q "${py312[@]}" -d .whl "${WHEELS[@]}"
   # MuJoCo + dm_control for the DMC run, installed for cp312 here and pruned to what the suite needs
   site=$(mktemp -d)
-  python3 -m pip install -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
-    --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \
-    --target "$site" "${DMC_WHEELS[@]}"
+  python3 -m pip install -q "${py312[@]}" --target "$site" "${DMC_WHEELS[@]}"
   rm -rf "$site"/dm_control/locomotion "$site"/dm_control/suite/dog_assets "$site"/mujoco/doc "$site"/mujoco/studio
   find "$site" -name __pycache__ -prune -exec rm -rf {} +
   tar czf .whl/dmc_site.tar.gz -C "$site" . && rm -rf "$site"

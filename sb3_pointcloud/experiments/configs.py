@@ -231,12 +231,12 @@ MORE_AUGMENTATION_AGENTS = [
 MOVING_REACHER3D_ID = "sb3_pointcloud/MovingReacher3D-v0"
 
 
-#: The temporal encoders (:mod:`sb3_pointcloud.common.temporal`) beside the paper's one-hot early fusion
 def frames_label(k: int) -> str:
     """``"1 frame"``, ``"2 frames"``...: the frame count in agent labels."""
     return f"{k} frame{'s' if k > 1 else ''}"
 
 
+#: The temporal encoders (:mod:`sb3_pointcloud.common.temporal`) beside the paper's one-hot early fusion
 TEMPORAL_ENCODERS = {
     "PointNet one-hot": "pointnet",
     "PointNet late fusion": "pointnet_late",
@@ -383,43 +383,44 @@ MULTISTEP_CPU_OVERRIDES: dict[str, Any] = dict(
 
 
 #: The CNN's share of those sizes (its encoder keeps the zoo file's)
-MULTISTEP_CNN_OVERRIDES: dict[str, Any] = dict(
-    batch_size=32, K=1, M=1, buffer_size=MULTISTEP_TIMESTEPS, policy_kwargs=dict(net_arch=[256, 256])
-)
+MULTISTEP_CNN_OVERRIDES: dict[str, Any] = {
+    **MULTISTEP_CPU_OVERRIDES,
+    "policy_kwargs": dict(net_arch=MULTISTEP_CPU_OVERRIDES["policy_kwargs"]["net_arch"]),
+}
+
+
+def _multistep_agent(
+    label: str, obs_mode: str, k: int, overrides: dict[str, Any], **env_kwargs: Any
+) -> AgentConfig:
+    """A DrQ agent on cartpole-balance with ``k`` frames, built by ``make_dmc`` (not a registered id)."""
+    agent = dmc_agent(label, *MULTISTEP_TASK, obs_mode, True, frame_stack=k, **env_kwargs)
+    agent.env_id, agent.hyperparams_key = "sb3_pointcloud.envs.dmc:make_dmc", "default"
+    mode = {} if obs_mode == "pointcloud" else {"obs_mode": obs_mode}  # make_dmc's default: pointcloud
+    agent.env_kwargs = dict(domain=MULTISTEP_TASK[0], task=MULTISTEP_TASK[1], **mode, **agent.env_kwargs)
+    agent.overrides = merge_overrides(agent.overrides, overrides)
+    return agent
 
 
 def _multistep_agents() -> list[AgentConfig]:
     """DrQ RGB-D CNN and one-hot PointNet with 1 and 3 frames, the temporal encoders with 3, on
     cartpole-balance."""
-    agents = []
-    for k in (1, 3):
-        agent = dmc_agent(
-            f"DrQ RGB-D CNN {frames_label(k)}", *MULTISTEP_TASK, "rgbd", True, frame_stack=k, action_repeat=8
+    agents = [
+        _multistep_agent(
+            f"DrQ RGB-D CNN {frames_label(k)}",
+            "rgbd",
+            k,
+            MULTISTEP_CNN_OVERRIDES,
+            action_repeat=MULTISTEP_ENV_KWARGS["action_repeat"],
         )
-        agent.env_id, agent.hyperparams_key = "sb3_pointcloud.envs.dmc:make_dmc", "default"
-        agent.env_kwargs = dict(
-            domain=MULTISTEP_TASK[0], task=MULTISTEP_TASK[1], obs_mode="rgbd", **agent.env_kwargs
-        )
-        agent.overrides = merge_overrides(agent.overrides, MULTISTEP_CNN_OVERRIDES)
-        agents.append(agent)
+        for k in (1, 3)
+    ]
     for name, encoder in TEMPORAL_ENCODERS.items():
+        overrides = merge_overrides(
+            MULTISTEP_CPU_OVERRIDES, dict(policy_kwargs=dict(features_extractor_class=encoder))
+        )
         for k in (1, 3) if encoder == "pointnet" else (3,):
-            frames = frames_label(k)
-            agent = dmc_agent(
-                f"DrQ {name} {frames}",
-                *MULTISTEP_TASK,
-                "pointcloud",
-                True,
-                frame_stack=k,
-                **MULTISTEP_ENV_KWARGS,
-            )
-            agent.env_id, agent.hyperparams_key = "sb3_pointcloud.envs.dmc:make_dmc", "default"
-            agent.env_kwargs = dict(domain=MULTISTEP_TASK[0], task=MULTISTEP_TASK[1], **agent.env_kwargs)
-            overrides = dict(policy_kwargs=dict(features_extractor_class=encoder))
-            agent.overrides = merge_overrides(
-                merge_overrides(agent.overrides, MULTISTEP_CPU_OVERRIDES), overrides
-            )
-            agents.append(agent)
+            label = f"DrQ {name} {frames_label(k)}"
+            agents.append(_multistep_agent(label, "pointcloud", k, overrides, **MULTISTEP_ENV_KWARGS))
     return agents
 
 
