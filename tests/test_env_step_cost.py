@@ -87,8 +87,29 @@ def test_step_cost_reports_the_three_times_and_their_ratio():
     assert set(result) == {"state", "render", "pointcloud", "ratio"}
     assert all(result[key] > 0 for key in ("state", "render", "pointcloud"))
     assert result["ratio"] == pytest.approx(result["pointcloud"] / (result["state"] + result["render"]))
-    # A point-cloud step contains a render and the physics of a state step.
-    assert result["pointcloud"] > result["render"]
+    # No timing inequality here: a loaded CI machine can make a 4-step median say anything.
+
+
+def test_pointcloud_step_renders_the_camera_once(monkeypatch):
+    """What the benchmark's denominator assumes: a stacked point-cloud step is one render (plus physics),
+    however many frames are stacked and however often the observation is read."""
+    import gymnasium as gym
+
+    from sb3_pointcloud.envs import dmc_env_id, register_envs
+
+    register_envs()
+
+    env = gym.make(dmc_env_id("cartpole", "swingup"), obs_mode="pointcloud", frame_stack=3)
+    env.reset(seed=0)
+    camera = env.unwrapped.camera
+    calls = []
+    original = camera.render
+    monkeypatch.setattr(camera, "render", lambda data: calls.append(1) or original(data))
+    for step in range(1, 4):
+        env.step(env.action_space.sample())
+        env.unwrapped.render_camera_frames()  # a second read of the same state must hit the cache
+        assert len(calls) == step
+    env.close()
 
 
 def test_processor_cost_is_small_against_the_render():
