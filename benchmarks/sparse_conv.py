@@ -4,9 +4,11 @@ Paper: "On the Efficacy of 3D Point Cloud Reinforcement Learning", https://arxiv
 
 Sizes as in ``benchmarks/train_step.py`` (batch 256, K = M = 2, 1024-point xyz+rgb clouds, voxel 0.05 m).
 
-1. **Ratio.** DrQ-PointNet and DrQ-SparseConv train steps, fp32 and bf16 (``mixed_precision="bf16"``),
-   *interleaved* (P, S, P, S, ...) so that a machine shared with other jobs slows both alike; the median
-   step of each and the SparseConv / PointNet ratio per dtype (goal: <= 3).
+1. **Ratio.** DrQ-PointNet and DrQ-SparseConv train steps, fp32 (and bf16, ``mixed_precision="bf16"``,
+   where the CPU has bf16 units), *interleaved* (P, S, P, S, ...) so that a machine shared with other jobs
+   slows both alike; the median step of each and the SparseConv / PointNet ratio per dtype (goal: <= 3);
+   then the FLOPs each step executes, and the floor the SparseConv FLOPs set at the matmul rate.
+   ``--compare-steps`` adds DrQ-SparseConv without the fused CPU kernel to the rotation.
 2. **Breakdown.** One SparseConv encoder pass over the ``K * B`` augmented clouds of a step, by phase:
    voxel grids + kernel maps, point MLP + voxel max, the three sparse convolutions, the global max and
    head, forward and backward; and ``torch.profiler``'s top operators of one whole DrQ-SparseConv step.
@@ -15,6 +17,7 @@ Sizes as in ``benchmarks/train_step.py`` (batch 256, K = M = 2, 1024-point xyz+r
 Usage::
 
     OMP_NUM_THREADS=1 python benchmarks/sparse_conv.py --threads 1 --steps 3
+    OMP_NUM_THREADS=1 python benchmarks/sparse_conv.py --threads 1 --steps 3 --compare-steps --skip-breakdown
     OMP_NUM_THREADS=1 python benchmarks/sparse_conv.py --threads 1 --skip-ratio   # breakdown only
 """
 
@@ -31,19 +34,26 @@ import numpy as np
 import torch as th
 from torch.profiler import ProfilerActivity, profile
 from tqdm import tqdm
-from train_step import _SpaceEnv, fill_buffer, synthetic_cloud
+from train_step import _SpaceEnv, fill_buffer, matmul_rate, step_flops, synthetic_cloud
 
 from sb3_pointcloud.common import sparse_conv as sc
-from sb3_pointcloud.common.torch_layers import SparseConvExtractor, autocast
+from sb3_pointcloud.common.torch_layers import SparseConvExtractor, autocast, cpu_has_bf16_units
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
 
-def make_drq(space, extractor: str, mixed_precision: str | None, batch: int, voxel: float) -> DrQ:
+def make_drq(
+    space,
+    extractor: str,
+    mixed_precision: str | None,
+    batch: int,
+    voxel: float,
+    fused_kernel: bool | None = None,
+) -> DrQ:
     policy_kwargs: dict = dict(mixed_precision=mixed_precision)
     if extractor == "sparseconv":
         policy_kwargs["features_extractor_class"] = "sparseconv"
-        policy_kwargs["features_extractor_kwargs"] = dict(voxel_size=voxel)
+        policy_kwargs["features_extractor_kwargs"] = dict(voxel_size=voxel, fused_kernel=fused_kernel)
     model = DrQ(
         "PointCloudPolicy",
         _SpaceEnv(space),
@@ -75,6 +85,10 @@ def ratio(space, args) -> list[str]:
             name: make_drq(space, name, mixed_precision, args.batch_size, args.voxel_size)
             for name in ("pointnet", "sparseconv")
         }
+        if args.compare_steps:  # the same SparseConv without the fused CPU kernel, in the same rotation
+            models["sparseconv, PyTorch steps"] = make_drq(
+                space, "sparseconv", mixed_precision, args.batch_size, args.voxel_size, fused_kernel=False
+            )
         times: dict[str, list[float]] = {name: [] for name in models}
         for _ in range(args.warmup):
             for model in models.values():
@@ -86,6 +100,30 @@ def ratio(space, args) -> list[str]:
         lines.append(
             f"{dtype}: DrQ-PointNet {pointnet:.2f} s, DrQ-SparseConv {sparse:.2f} s per step "
             f"-> {sparse / pointnet:.2f}x (median of {args.steps} interleaved steps)"
+        )
+        tqdm.write(lines[-1])
+        if args.compare_steps:
+            steps = statistics.median(times["sparseconv, PyTorch steps"])
+            lines.append(
+                f"{dtype}: DrQ-SparseConv with the PyTorch steps (fused_kernel=False) {steps:.2f} s per step "
+                f"-> {steps / pointnet:.2f}x; the fused kernel is {steps / sparse:.2f}x faster"
+            )
+            tqdm.write(lines[-1])
+            del models["sparseconv, PyTorch steps"]
+        # The arithmetic: FLOPs each step executes (torch.utils.flop_counter sees the sparse GEMMs too,
+        # including the fused kernel's) and the floor they set at the machine's matmul rate.
+        flops = {name: step_flops(model, args.batch_size) for name, model in models.items()}
+        rate = matmul_rate(
+            th.device("cpu"), args.rate_size, dtype=th.float32 if dtype == "fp32" else th.bfloat16
+        )
+        floor = flops["sparseconv"] / rate
+        gflop = {name: f / 1e9 for name, f in flops.items()}
+        lines.append(
+            f"{dtype}: executed GFLOP per step: DrQ-PointNet {gflop['pointnet']:.0f} "
+            f"({gflop['pointnet'] / pointnet:.0f} GFLOP/s), DrQ-SparseConv {gflop['sparseconv']:.0f} "
+            f"({gflop['sparseconv'] / sparse:.0f} GFLOP/s), {flops['sparseconv'] / flops['pointnet']:.2f}x; "
+            f"matmul rate {rate / 1e9:.0f} GFLOP/s (2048^2): SparseConv at that rate {floor:.2f} s "
+            f"= {floor / pointnet:.2f}x the PointNet step"
         )
         tqdm.write(lines[-1])
         del models
@@ -206,8 +244,23 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--breakdown-reps", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
-    parser.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    parser.add_argument(
+        "--dtypes",
+        nargs="+",
+        default=["fp32", "bf16"] if cpu_has_bf16_units() else ["fp32"],
+        choices=["fp32", "bf16"],
+        help="default: bf16 too where the CPU has bf16 matrix units (AMX / AVX512-BF16); elsewhere bf16 "
+        "is emulated, far slower than fp32",
+    )
     parser.add_argument("--skip-ratio", action="store_true")
+    parser.add_argument(
+        "--rate-size", type=int, default=2048, help="n of the n x n matmul whose rate is the floor"
+    )
+    parser.add_argument(
+        "--compare-steps",
+        action="store_true",
+        help="also time DrQ-SparseConv without the fused CPU kernel (fused_kernel=False), interleaved",
+    )
     parser.add_argument("--skip-breakdown", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("docs/images"), help="folder of the PNG and table")
     args = parser.parse_args()
@@ -221,8 +274,8 @@ def main() -> None:
         report += ratio(space, args)
     if not args.skip_breakdown:
         results = {}
-        for mixed_precision in (None, "bf16"):
-            dtype = mixed_precision or "fp32"
+        for dtype in args.dtypes:
+            mixed_precision = None if dtype == "fp32" else dtype
             phases = breakdown(space, args, mixed_precision)
             results[dtype] = phases
             total = sum(phases.values())

@@ -10,7 +10,8 @@ PY=${PYTHON:-python3}
 VENV=${VENV:-.venv}
 TORCH_VERSION=2.13.0
 # slurmctld slurmd slurm-client munge: the one-node Slurm the cluster-launcher tests start (docs/cluster.md)
-# g++ python3-dev: torch.compile's CPU backend, for the compiled PointNet passes of the bf16 default
+# g++ python3-dev: torch.compile's CPU backend (the compiled PointNet passes of the bf16 default) and the
+# fused sparse-conv CPU kernel (torch.utils.cpp_extension)
 APT_PACKAGES=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2 libosmesa6 postgresql
   slurmctld slurmd slurm-client munge g++ python3-dev)
 

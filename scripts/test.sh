@@ -13,5 +13,7 @@ echo "[test] ruff"
 ruff check "${LINTED[@]}"
 ruff format --check "${LINTED[@]}"
 echo "[test] mypy"; mypy
+echo "[test] building the fused sparse-conv CPU kernel (cached; tests then share the build)"
+python -c "from sb3_pointcloud.common.sparse_conv_kernels import load_cpu_kernels as l; print(l().__file__)"
 echo "[test] pytest"
 OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} python -m pytest -n 2 --durations=15 "$@"

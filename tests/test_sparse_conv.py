@@ -172,7 +172,7 @@ def test_bf16_gemms_have_quantised_row_counts_and_stay_close_to_fp32():
     coords, b = random_sites(3000, 16, 2, seed=4)
     grid = sc.voxelize(coords, b, 2)
     kmap = sc.build_kernel_map(grid)
-    conv = sc.SubMConv3d(32, 16)
+    conv = sc.SubMConv3d(32, 16, fused_kernel=False)  # the fused kernel's GEMMs: test_fused_kernel_*
     feats = th.randn(grid.num_voxels, 32, requires_grad=True)
     out32 = conv(feats, kmap)
     g32 = th.autograd.grad(out32.square().sum(), (feats, conv.weight))
@@ -187,6 +187,111 @@ def test_bf16_gemms_have_quantised_row_counts_and_stay_close_to_fp32():
     th.testing.assert_close(out16, out32, atol=0.05, rtol=0.02)
     for got, want in zip(g16, g32, strict=True):
         th.testing.assert_close(got, want, atol=0.05 * want.abs().max().item(), rtol=0.03)
+
+
+# --- the compiled CPU kernel (sparse_conv_kernels): fused gather-GEMM-scatter per block of pairs -------
+
+
+@pytest.mark.parametrize("block", [4, 256])
+def test_fused_kernel_matches_dense_conv3d_forward_and_backward(monkeypatch, block):
+    """fp32 through the compiled kernel: blocks of 4 pairs (every offset has several blocks, last blocks
+    hold stale rows whose products must not be added) and of 256 (one partial block per offset) give the
+    dense conv3d's outputs and gradients, with 1 and 2 threads (blocks of an offset run in parallel)."""
+    monkeypatch.setattr(sc, "FUSED_BLOCK_ROWS", block)
+    th.manual_seed(0)
+    coords, b = random_sites(300, 7, 2, seed=5)
+    grid = sc.voxelize(coords, b, 2)
+    kmap = sc.build_kernel_map(grid)
+    assert max(stop - start for _, start, stop in kmap.segments()) > 4 * block or block == 256
+    conv = sc.SubMConv3d(5, 6, fused_kernel=True)
+    th.nn.init.normal_(conv.bias)
+    feats = th.randn(grid.num_voxels, 5, requires_grad=True)
+    ref_feats = feats.detach().clone().requires_grad_()
+    ref = dense_reference(grid, coords, ref_feats, conv)
+    grad = th.randn_like(ref)
+    r_feat, r_w = th.autograd.grad(ref, (ref_feats, conv.weight), grad)
+    threads = th.get_num_threads()
+    try:
+        for n_threads in (1, 2):
+            th.set_num_threads(n_threads)
+            out = conv(feats, kmap)
+            g_feat, g_w = th.autograd.grad(out, (feats, conv.weight), grad)
+            th.testing.assert_close(out, ref)
+            th.testing.assert_close(g_feat, r_feat)
+            th.testing.assert_close(g_w, r_w)
+    finally:
+        th.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("dtype", [th.float32, th.bfloat16])
+def test_fused_kernel_agrees_with_the_pytorch_steps(dtype):
+    """The same convolution through the kernel and through the index_select / mm / index_add_ steps: fp32
+    within float reordering, bf16 GEMMs (fp32 accumulation in both) within a few bf16 roundings; fp32
+    outputs and gradients either way."""
+    th.manual_seed(0)
+    coords, b = random_sites(3000, 16, 2, seed=4)
+    grid = sc.voxelize(coords, b, 2)
+    kmap = sc.build_kernel_map(grid)
+    fused, steps = sc.SubMConv3d(32, 16, fused_kernel=True), sc.SubMConv3d(32, 16, fused_kernel=False)
+    steps.load_state_dict(fused.state_dict())
+    feats = th.randn(grid.num_voxels, 32, requires_grad=True)
+    results = []
+    for conv in (fused, steps):
+        with th.autocast("cpu", dtype=th.bfloat16, enabled=dtype == th.bfloat16):
+            out = conv(feats, kmap)
+            results.append((out, *th.autograd.grad(out.square().sum(), (feats, conv.weight))))
+    tol = {"atol": 1e-4, "rtol": 1e-4} if dtype == th.float32 else {"atol": 0.02, "rtol": 0.02}
+    for got, want in zip(*results, strict=True):
+        assert got.dtype == th.float32
+        th.testing.assert_close(got, want, **{**tol, "atol": tol["atol"] * max(1.0, want.abs().max().item())})
+
+
+def test_fused_kernel_gemms_have_one_shape_per_layer():
+    """Every GEMM the kernel issues has FUSED_BLOCK_ROWS rows (oneDNN builds one kernel per shape, and bf16
+    batches otherwise bring new shapes every step)."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class MatmulShapes(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.shapes: set[tuple[int, ...]] = set()
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            if func is th.ops.aten.mm.out:
+                self.shapes.add((*args[0].shape, *args[1].shape))
+            return func(*args, **(kwargs or {}))
+
+    coords, b = random_sites(3000, 16, 2, seed=4)
+    grid = sc.voxelize(coords, b, 2)
+    kmap = sc.build_kernel_map(grid)
+    conv = sc.SubMConv3d(32, 16, fused_kernel=True)
+    feats = th.randn(grid.num_voxels, 32, requires_grad=True)
+    with MatmulShapes() as mode, th.autocast("cpu", dtype=th.bfloat16):
+        out = conv(feats, kmap)
+        th.autograd.grad(out.sum(), (feats, conv.weight))
+    n = sc.FUSED_BLOCK_ROWS
+    # forward, feature gradient (rows x channels) and weight gradient (the block's rows reduced)
+    assert mode.shapes == {(n, 32, 32, 16), (n, 16, 16, 32), (32, n, n, 16)}
+
+
+def test_fused_kernel_names_what_is_missing(monkeypatch):
+    """Without a compiler or ninja: ``fused_kernel=True`` raises naming the tool, ``None`` warns once and
+    runs the PyTorch steps with the same result."""
+    from sb3_pointcloud.common import sparse_conv_kernels as kernels
+
+    monkeypatch.setattr(kernels, "_MODULE", None)
+    monkeypatch.setattr(kernels, "_FAILURE", None)
+    monkeypatch.setattr(kernels, "_missing_tools", lambda: ["ninja (`pip install ninja`)"])
+    monkeypatch.setattr(kernels.cpu_kernels_or_none, "_warned", False, raising=False)
+    grid = sc.voxelize(th.tensor([[0, 0, 0], [0, 0, 1]]), th.tensor([0, 0]), 1)
+    kmap, feats = sc.build_kernel_map(grid), th.randn(2, 2)
+    with pytest.raises(RuntimeError, match="missing ninja"):
+        sc.SubMConv3d(2, 2, fused_kernel=True)(feats, kmap)
+    conv = sc.SubMConv3d(2, 2)
+    with pytest.warns(UserWarning, match="pure-PyTorch steps"):
+        out = conv(feats, kmap)
+    conv.fused_kernel = False
+    th.testing.assert_close(out, conv(feats, kmap))
 
 
 def test_voxel_max_matches_scatter_reduce_with_ties():
@@ -318,18 +423,32 @@ def test_extractor_in_bf16_is_close_to_fp32_with_fp32_weights_and_gradients():
 
 
 def test_sparse_conv_benchmark_runs_and_writes_its_plot(tmp_path):
-    """benchmarks/sparse_conv.py at tiny sizes: both ratios, the phase table and the PNG."""
+    """benchmarks/sparse_conv.py at tiny sizes: the ratios (bf16 too where the CPU has bf16 units), the
+    PyTorch-steps comparison, the FLOP lines, the phase table and the PNG."""
     import os
     import subprocess
     import sys
     from pathlib import Path
 
+    from sb3_pointcloud.common.torch_layers import cpu_has_bf16_units
+
     root = Path(__file__).resolve().parents[1]
-    cmd = [sys.executable, "benchmarks/sparse_conv.py", "--threads", "1", "--batch-size", "4"]
-    cmd += ["--points", "64", "--steps", "1", "--warmup", "0", "--out", str(tmp_path)]
+    cmd = [
+        sys.executable,
+        "benchmarks/sparse_conv.py",
+        "--threads",
+        "1",
+        "--batch-size",
+        "4",
+        "--points",
+        "64",
+    ]
+    cmd += ["--steps", "1", "--warmup", "0", "--rate-size", "256", "--compare-steps", "--out", str(tmp_path)]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     result = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=300, check=True)
-    for dtype in ("fp32", "bf16"):
+    for dtype in ("fp32", "bf16") if cpu_has_bf16_units() else ("fp32",):
         assert f"{dtype}: DrQ-PointNet" in result.stdout and f"clouds, {dtype}:" in result.stdout
+        assert f"{dtype}: DrQ-SparseConv with the PyTorch steps" in result.stdout
+        assert f"{dtype}: executed GFLOP per step" in result.stdout
     assert (tmp_path / "sparse_conv_breakdown.png").stat().st_size > 0
     assert "3 sparse convs + LayerNorm, backward" in (tmp_path / "sparse_conv_breakdown.txt").read_text()

@@ -33,6 +33,8 @@ from typing import Any
 import torch as th
 from torch import nn
 
+from sb3_pointcloud.common.sparse_conv_kernels import FUSED_BLOCK_ROWS, cpu_kernels_or_none, load_cpu_kernels
+
 
 @dataclass
 class VoxelGrid:
@@ -247,6 +249,22 @@ def _dense_t_mm(x: th.Tensor, g: th.Tensor) -> th.Tensor:
     return total
 
 
+def _flat_segments(kmap: KernelMap) -> list[int]:
+    """The ``(offset, start, stop)`` pair groups of ``kmap`` as one flat list, for the compiled kernels."""
+    return [v for segment in kmap.segments() for v in segment]
+
+
+def _fused_kernels(f: th.Tensor, feature_dtype: th.dtype, weight_dtype: th.dtype, fused: bool | None) -> Any:
+    """The compiled CPU kernels (:mod:`~sb3_pointcloud.common.sparse_conv_kernels`) if they apply: CPU,
+    fp32 features and weights, fp32 or bf16 GEMMs. ``fused``: ``None`` uses them where they build (one
+    warning where they do not), ``True`` requires them (raises naming what is missing), ``False`` never."""
+    if fused is False or f.device.type != "cpu" or f.dtype not in (th.float32, th.bfloat16):
+        return None
+    if feature_dtype != th.float32 or weight_dtype != th.float32:
+        return None
+    return load_cpu_kernels() if fused else cpu_kernels_or_none()
+
+
 def conv_compute_dtype(features: th.Tensor) -> th.dtype:
     """The dtype the GEMMs of :class:`SubMConv3d` run in: autocast's low-precision dtype when autocast is on
     for the features' device (e.g. bf16 from the extractor's ``mixed_precision="bf16"``), else the
@@ -281,22 +299,31 @@ class SubMConv3dFunction(th.autograd.Function):
         weight: th.Tensor,
         kmap: KernelMap,
         compute_dtype: th.dtype | None = None,
+        fused_kernel: bool | None = None,
     ) -> th.Tensor:
         dtype = features.dtype if compute_dtype is None else compute_dtype
         with th.autocast(features.device.type, enabled=False):  # dtypes are chosen here, not by autocast
-            f, w = features.to(dtype), weight.to(dtype)
-            q = _quantum(f)
+            f, w = features.to(dtype).contiguous(), weight.to(dtype).contiguous()
+            kernels = _fused_kernels(f, features.dtype, weight.dtype, fused_kernel)
             out = _dense_mm(f, w[kmap.centre], features.dtype)
-            for k, a, b in _pair_chunks(kmap, features.device):
-                s, pad = _window(a, b, q)
-                rows = _pad_rows(f.index_select(0, kmap.in_idx[s:b]), pad) @ w[k]
-                out.index_add_(0, kmap.out_idx[a:b], rows[a - s : b - s].to(out.dtype))
+            if kernels is not None:
+                kernels.gather_gemm_scatter(
+                    f, w, kmap.in_idx, kmap.out_idx, _flat_segments(kmap), out, FUSED_BLOCK_ROWS
+                )
+            else:
+                q = _quantum(f)
+                for k, a, b in _pair_chunks(kmap, features.device):
+                    s, pad = _window(a, b, q)
+                    rows = _pad_rows(f.index_select(0, kmap.in_idx[s:b]), pad) @ w[k]
+                    out.index_add_(0, kmap.out_idx[a:b], rows[a - s : b - s].to(out.dtype))
         ctx.save_for_backward(f, w)
-        ctx.kmap, ctx.dtypes = kmap, (features.dtype, weight.dtype)
+        ctx.kmap, ctx.dtypes, ctx.kernels = kmap, (features.dtype, weight.dtype), kernels
         return out
 
     @staticmethod
-    def backward(ctx: Any, grad_out: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, None, None]:
+    def backward(
+        ctx: Any, grad_out: th.Tensor
+    ) -> tuple[th.Tensor | None, th.Tensor | None, None, None, None]:
         f, w = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
         feature_dtype, weight_dtype = ctx.dtypes
@@ -311,6 +338,17 @@ class SubMConv3dFunction(th.autograd.Function):
             if need_w:
                 grad_w = th.zeros(w.shape, dtype=weight_dtype, device=w.device)
                 grad_w[kmap.centre] = _dense_t_mm(f, g)
+            if ctx.kernels is not None:  # the same pairs, read the other way round
+                segments = _flat_segments(kmap)
+                if need_f:
+                    ctx.kernels.gather_gemm_scatter(
+                        g, w_t, kmap.out_idx, kmap.in_idx, segments, grad_f, FUSED_BLOCK_ROWS
+                    )
+                if need_w:
+                    ctx.kernels.weight_grad(
+                        f, g, kmap.in_idx, kmap.out_idx, segments, grad_w, FUSED_BLOCK_ROWS
+                    )
+                return grad_f, grad_w, None, None, None
             for k, a, b in _pair_chunks(kmap, f.device):
                 s, pad = _window(a, b, q)
                 g_rows = _pad_rows(g.index_select(0, kmap.out_idx[s:b]), pad)
@@ -322,7 +360,7 @@ class SubMConv3dFunction(th.autograd.Function):
                     assert grad_w is not None
                     g_rows[: a - s] = 0  # the window's rows before the step belong to other pairs
                     grad_w[k] += _pad_rows(f.index_select(0, kmap.in_idx[s:b]), pad).t() @ g_rows
-        return grad_f, grad_w, None, None
+        return grad_f, grad_w, None, None, None
 
 
 class VoxelMaxFunction(th.autograd.Function):
@@ -391,11 +429,23 @@ class SubMConv3d(nn.Module):
     :param out_channels: output feature channels.
     :param kernel_size: 1 or 3.
     :param bias: whether to add a learned bias.
+    :param fused_kernel: on CPU, run the off-centre pairs with the compiled gather-GEMM-scatter kernel
+        (:mod:`~sb3_pointcloud.common.sparse_conv_kernels`): ``None`` where it builds (else one warning and
+        the pure-PyTorch steps), ``True`` always (an error names what is missing), ``False`` never. Same
+        outputs either way, up to the order of float additions.
     """
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3, bias: bool = True):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int = 3,
+        bias: bool = True,
+        fused_kernel: bool | None = None,
+    ):
         super().__init__()
         self.kernel_size = kernel_size
+        self.fused_kernel = fused_kernel
         n_offsets = len(kernel_offsets(kernel_size))
         self.weight = nn.Parameter(th.empty(n_offsets, in_channels, out_channels))
         self.bias = nn.Parameter(th.zeros(out_channels)) if bias else None
@@ -406,7 +456,9 @@ class SubMConv3d(nn.Module):
     def forward(self, features: th.Tensor, kmap: KernelMap) -> th.Tensor:
         """Output features ``(V, out_channels)`` at the input voxels; the GEMMs run in
         :func:`conv_compute_dtype` (bf16 under bf16 autocast), the output is in the features' dtype."""
-        out = SubMConv3dFunction.apply(features, self.weight, kmap, conv_compute_dtype(features))
+        out = SubMConv3dFunction.apply(
+            features, self.weight, kmap, conv_compute_dtype(features), self.fused_kernel
+        )
         return out if self.bias is None else out + self.bias
 
 

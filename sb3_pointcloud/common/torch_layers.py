@@ -409,11 +409,12 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     ``"max"`` (default) is unchanged by repeats by construction, needs no de-duplication and is what the
     results in ``docs/results.md`` used.
 
-    Speed (pure-PyTorch backend, ``docs/sparse_conv.md``): voxels of different samples never interact, so
+    Speed (``torch`` backend, ``docs/sparse_conv.md``): voxels of different samples never interact, so
     on CPU the encoder runs in chunks of about :data:`SPARSE_CHUNK_POINTS` points; the voxel grid and kernel
     map of each chunk are built once, shared by the 3 layers, and kept in
     :data:`~sb3_pointcloud.common.sparse_conv.VOXEL_GRID_CACHE` for other encoders given the same points.
-    The outputs are those of running the whole batch at once.
+    The outputs are those of running the whole batch at once. On CPU the neighbour pairs of each layer go
+    through a compiled gather-GEMM-scatter kernel (``fused_kernel``).
 
     Paper: https://arxiv.org/abs/2306.06799 (Appendix A, ManiSkill).
 
@@ -428,6 +429,10 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         matmuls and the sparse convolutions' GEMMs in bf16, with fp32 weights, accumulation into fp32
         outputs, fp32 LayerNorm statistics and fp32 output features (``torch`` backend only); ``None``:
         fp32.
+    :param fused_kernel: ``torch`` backend on CPU: run the convolutions' neighbour pairs with the compiled
+        gather-GEMM-scatter kernel (:mod:`~sb3_pointcloud.common.sparse_conv_kernels`, built on first use):
+        ``None`` where it builds (else one warning and the pure-PyTorch steps), ``True`` always (an error
+        names the missing compiler or ninja), ``False`` never. The outputs agree up to float reordering.
     """
 
     def __init__(
@@ -440,6 +445,7 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         backend: str = "torch",
         voxel_pool: str = "max",
         mixed_precision: str | None = None,
+        fused_kernel: bool | None = None,
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
@@ -469,7 +475,7 @@ class SparseConvExtractor(BaseFeaturesExtractor):
                 in_dim = d
         else:
             for d in conv_dims:
-                self.convs.append(sc.SubMConv3d(in_dim, d, 3))
+                self.convs.append(sc.SubMConv3d(in_dim, d, 3, fused_kernel=fused_kernel))
                 self.norms.append(nn.LayerNorm(d))
                 in_dim = d
         self.head = nn.Sequential(nn.Linear(in_dim, features_dim), nn.LayerNorm(features_dim))
