@@ -402,6 +402,24 @@ def test_grid_cache_serves_the_same_points_and_leading_slices_only(monkeypatch):
     assert online.chunk_grids(y)[0] is not first[0]
 
 
+def test_grids_made_in_inference_mode_are_not_served_to_training():
+    """The same tensor encoded under inference_mode (e.g. a user's evaluation) and then with autograd: the
+    cached grid of the first call holds inference tensors and must not be reused by the second."""
+    from sb3_pointcloud.common.torch_layers import SparseConvExtractor
+    from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
+
+    sc.VOXEL_GRID_CACHE.clear()
+    space = PointCloudBox(PointCloudLayout(("x", "y", "z"), 64), low=-1, high=1)
+    ext = SparseConvExtractor(space, voxel_size=0.1)
+    points = th.rand(4, 64, 3)
+    with th.inference_mode():
+        evaluated = ext(points)
+    trained = ext(points)
+    trained.sum().backward()
+    th.testing.assert_close(trained.detach(), evaluated)
+    assert ext.convs[0].weight.grad is not None
+
+
 def test_extractor_in_bf16_is_close_to_fp32_with_fp32_weights_and_gradients():
     th.manual_seed(0)
     fp32 = small_extractor()

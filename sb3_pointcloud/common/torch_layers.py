@@ -511,7 +511,8 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         :data:`~sb3_pointcloud.common.sparse_conv.VOXEL_GRID_CACHE`, by encoders given the same points."""
         b, n, _ = points.shape
         per_chunk = b if points.device.type != "cpu" else max(1, SPARSE_CHUNK_POINTS // max(1, n))
-        params = (self.voxel_size, per_chunk, points.device)
+        # grids made under inference_mode hold inference tensors, which autograd outside it refuses
+        params = (self.voxel_size, per_chunk, points.device, th.is_inference_mode_enabled())
         chunks = sc.VOXEL_GRID_CACHE.lookup(points, params)
         start = chunks[-1][0].stop if chunks else 0
         if start < b:
