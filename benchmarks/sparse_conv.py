@@ -77,6 +77,17 @@ def train_step(model: DrQ, batch: int) -> float:
     return time.perf_counter() - t
 
 
+def counted_flops(model: DrQ, batch: int) -> int:
+    """FLOPs of one train step, counted on one thread: the flop counter is a thread-local dispatch mode,
+    so GEMMs that the fused kernel runs on worker threads would be missed."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        return step_flops(model, batch)
+    finally:
+        th.set_num_threads(threads)
+
+
 def ratio(space, args) -> list[str]:
     lines = []
     for dtype in args.dtypes:
@@ -112,7 +123,7 @@ def ratio(space, args) -> list[str]:
             del models["sparseconv, PyTorch steps"]
         # The arithmetic: FLOPs each step executes (torch.utils.flop_counter sees the sparse GEMMs too,
         # including the fused kernel's) and the floor they set at the machine's matmul rate.
-        flops = {name: step_flops(model, args.batch_size) for name, model in models.items()}
+        flops = {name: counted_flops(model, args.batch_size) for name, model in models.items()}
         rate = matmul_rate(
             th.device("cpu"), args.rate_size, dtype=th.float32 if dtype == "fp32" else th.bfloat16
         )

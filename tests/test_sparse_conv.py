@@ -266,9 +266,14 @@ def test_fused_kernel_gemms_have_one_shape_per_layer():
     kmap = sc.build_kernel_map(grid)
     conv = sc.SubMConv3d(32, 16, fused_kernel=True)
     feats = th.randn(grid.num_voxels, 32, requires_grad=True)
-    with MatmulShapes() as mode, th.autocast("cpu", dtype=th.bfloat16):
-        out = conv(feats, kmap)
-        th.autograd.grad(out.sum(), (feats, conv.weight))
+    threads = th.get_num_threads()
+    th.set_num_threads(1)  # the dispatch mode is thread-local: worker threads' GEMMs would not be seen
+    try:
+        with MatmulShapes() as mode, th.autocast("cpu", dtype=th.bfloat16):
+            out = conv(feats, kmap)
+            th.autograd.grad(out.sum(), (feats, conv.weight))
+    finally:
+        th.set_num_threads(threads)
     n = sc.FUSED_BLOCK_ROWS
     # forward, feature gradient (rows x channels) and weight gradient (the block's rows reduced)
     assert mode.shapes == {(n, 32, 32, 16), (n, 16, 16, 32), (32, n, n, 16)}
