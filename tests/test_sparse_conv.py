@@ -299,6 +299,24 @@ def test_fused_kernel_names_what_is_missing(monkeypatch):
     th.testing.assert_close(out, conv(feats, kmap))
 
 
+def test_a_killed_build_s_lock_is_removed_a_running_one_s_kept(tmp_path):
+    """torch.utils.cpp_extension waits forever on the lock file of a build that was killed; a lock older
+    than any build is removed (with a warning), a recent one is left to the build that holds it."""
+    import os
+    import time
+
+    from sb3_pointcloud.common import sparse_conv_kernels as kernels
+
+    lock = tmp_path / "lock"
+    lock.touch()
+    assert not kernels.clear_stale_lock(tmp_path) and lock.exists()
+    old = time.time() - kernels.STALE_LOCK_SECONDS - 60
+    os.utime(lock, (old, old))
+    with pytest.warns(UserWarning, match="interrupted build"):
+        assert kernels.clear_stale_lock(tmp_path)
+    assert not lock.exists() and not kernels.clear_stale_lock(tmp_path)
+
+
 def test_voxel_max_matches_scatter_reduce_with_ties():
     """voxel_max = scatter_reduce amax, forward and gradient, with repeated (tied) points."""
     g = th.Generator().manual_seed(0)

@@ -16,6 +16,7 @@ import hashlib
 import os
 import shutil
 import sys
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,9 @@ SOURCE = Path(__file__).with_name("csrc") / "sparse_conv_cpu.cpp"
 #: Rows per GEMM of the fused kernel: the gathered rows and products of a block (128 channels: 64 KB in
 #: bf16) stay in the core's L2 cache, and one fixed shape per layer lets oneDNN build its kernel once.
 FUSED_BLOCK_ROWS = 256
+
+#: A build takes about a minute; a lock file older than this is left by a killed build.
+STALE_LOCK_SECONDS = 600
 
 _MODULE: Any = None
 _FAILURE: str | None = None
@@ -57,6 +61,21 @@ def _missing_tools() -> list[str]:
     return missing
 
 
+def clear_stale_lock(build_dir: Path) -> bool:
+    """Remove ``build_dir/lock`` if it is older than :data:`STALE_LOCK_SECONDS`: ``torch.utils.cpp_extension``
+    waits forever on the lock of a build that was killed (Ctrl-C, a timeout). Returns whether it did."""
+    lock = build_dir / "lock"
+    try:
+        age = time.time() - lock.stat().st_mtime
+    except FileNotFoundError:
+        return False
+    if age < STALE_LOCK_SECONDS:
+        return False
+    warnings.warn(f"removing {lock}, left {age / 60:.0f} min ago by an interrupted build", stacklevel=2)
+    lock.unlink(missing_ok=True)
+    return True
+
+
 def load_cpu_kernels() -> Any:
     """The compiled module (built on first call, then cached in ``TORCH_EXTENSIONS_DIR``).
 
@@ -75,6 +94,7 @@ def load_cpu_kernels() -> Any:
 
     name = f"sb3pc_sparse_conv_cpu_{_machine_tag()}"
     build_dir = Path(cpp_extension._get_build_directory(name, verbose=False))
+    clear_stale_lock(build_dir)
     if not (build_dir / f"{name}.so").exists():
         print(
             f"sb3_pointcloud: building the fused sparse-conv CPU kernel in {build_dir} (once, ~1 min)",
