@@ -147,6 +147,9 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (CPU)")
+    parser.add_argument(
+        "--rate-size", type=int, default=2048, help="n of the n x n matmuls whose rates set the roofline"
+    )
     parser.add_argument("--skip-sparse", action="store_true")
     parser.add_argument("--skip-cnn", action="store_true")
     parser.add_argument("--skip-reference", action="store_true", help="do not time the unfused PointNet")
@@ -180,8 +183,8 @@ def main() -> None:
     # timed in turn (interleaved); then the plain reference for the FLOPs
     pointnet = drq_pointnet(fused=True)
     # the machine may be shared: bracket the timings, keep the best rates
-    rate_before = matmul_rate(device)
-    rate16_before = matmul_rate(device, dtype=th.bfloat16)
+    rate_before = matmul_rate(device, args.rate_size)
+    rate16_before = matmul_rate(device, args.rate_size, dtype=th.bfloat16)
     executed_flops = step_flops(pointnet, b)
     models = [pointnet, drq_pointnet(fused=True, mixed_precision="bf16")]
     compile_dtypes: tuple[str | None, ...] = () if args.skip_compile else ("bf16", None)
@@ -193,8 +196,8 @@ def main() -> None:
     del models, pointnet
     # dtype -> (first step incl. compiling, step)
     compiled = dict(zip(compile_dtypes, zip(first_steps, t_compiled_steps, strict=True), strict=True))
-    rate = max(rate_before, matmul_rate(device))
-    rate16 = max(rate16_before, matmul_rate(device, dtype=th.bfloat16))
+    rate = max(rate_before, matmul_rate(device, args.rate_size))
+    rate16 = max(rate16_before, matmul_rate(device, args.rate_size, dtype=th.bfloat16))
     reference = drq_pointnet(fused=False)
     flops = step_flops(reference, b)  # the dense algorithm's FLOPs: what the roofline is measured against
     t_reference = (
@@ -250,8 +253,9 @@ def main() -> None:
     print(f"{'model':<34}{'ms/step':>10}  notes")
     for name, t, note in rows:
         print(f"{name:<34}{t * 1e3:>10.1f}  {note}")
-    print(f"{'matmul rate fp32':<34}{rate / 1e9:>10.1f}  GFLOP/s (2048^2)")
-    print(f"{'matmul rate bf16':<34}{rate16 / 1e9:>10.1f}  GFLOP/s (2048^2), {rate16 / rate:.1f}x fp32")
+    square = f"{args.rate_size}^2"
+    print(f"{'matmul rate fp32':<34}{rate / 1e9:>10.1f}  GFLOP/s ({square})")
+    print(f"{'matmul rate bf16':<34}{rate16 / 1e9:>10.1f}  GFLOP/s ({square}), {rate16 / rate:.1f}x fp32")
     print(f"{'PointNet roofline':<34}{roofline * 1e3:>10.1f}  ms = dense step FLOPs / fastest matmul rate")
     if len(compiled) == 2:
         ratio = compiled[None][1] / compiled["bf16"][1]
