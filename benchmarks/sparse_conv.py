@@ -133,8 +133,8 @@ def ratio(space, args) -> list[str]:
             f"{dtype}: executed GFLOP per step: DrQ-PointNet {gflop['pointnet']:.0f} "
             f"({gflop['pointnet'] / pointnet:.0f} GFLOP/s), DrQ-SparseConv {gflop['sparseconv']:.0f} "
             f"({gflop['sparseconv'] / sparse:.0f} GFLOP/s), {flops['sparseconv'] / flops['pointnet']:.2f}x; "
-            f"matmul rate {rate / 1e9:.0f} GFLOP/s (2048^2): SparseConv at that rate {floor:.2f} s "
-            f"= {floor / pointnet:.2f}x the PointNet step"
+            f"matmul rate {rate / 1e9:.0f} GFLOP/s ({args.rate_size}^2): "
+            f"SparseConv at that rate {floor:.2f} s = {floor / pointnet:.2f}x the PointNet step"
         )
         tqdm.write(lines[-1])
         del models

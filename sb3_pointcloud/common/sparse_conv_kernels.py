@@ -48,8 +48,10 @@ def _machine_tag() -> str:
 
 
 def _missing_tools() -> list[str]:
+    from sb3_pointcloud.common.torch_layers import have_cpp_compiler  # torch_layers imports this module
+
     missing = []
-    if not any(shutil.which(c) for c in filter(None, (os.environ.get("CXX"), "c++", "g++", "clang++"))):
+    if not have_cpp_compiler():
         missing.append("a C++ compiler (Debian: `apt-get install g++ python3-dev`)")
     try:
         import ninja
