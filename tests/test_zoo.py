@@ -244,6 +244,26 @@ def test_shipped_ppo_and_tqc_files_train_reacher3d(tmp_path: Path, algo: str, pa
     assert model.is_file()
 
 
+def test_shipped_drq_pc_file_trains_the_velocity_task_with_late_fusion(tmp_path: Path) -> None:
+    """``python -m rl_zoo3.train --algo drq_pc --env sb3_pointcloud/MovingReacher3D-v0`` picks the temporal
+    encoder by name from the zoo file: the saved agent encodes 2 frames with late fusion."""
+    from sb3_pointcloud import DrQ
+    from sb3_pointcloud.common.temporal import LateFusionPointNetExtractor
+
+    conf = ROOT / "zoo_hyperparams" / "drq_pc.yml"
+    env_id = "sb3_pointcloud/MovingReacher3D-v0"
+    args = ["-m", "rl_zoo3.train", "--algo", "drq_pc", "--env", env_id, "--conf-file", str(conf)]
+    params = ["-params", "learning_starts:16", "batch_size:8"]
+    out = _run([*args, "-n", "24", "--eval-freq", "-1", "-f", "logs", *params], tmp_path, timeout=300)
+    assert "Saving to logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1" in out
+    model = DrQ.load(
+        tmp_path / "logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1/sb3_pointcloud-MovingReacher3D-v0.zip"
+    )
+    extractor = model.policy.actor.features_extractor
+    assert isinstance(extractor, LateFusionPointNetExtractor)
+    assert extractor.layout.frame_stack == 2
+
+
 def test_explicit_entry_without_hook(zoo_dir: Path) -> None:
     """``python -m sb3_pointcloud.zoo train`` registers by itself (hook disabled)."""
     out = _run(

@@ -45,6 +45,20 @@ sb3_pointcloud/Reacher3D-v0: &reacher3d
   policy_kwargs: "dict(features_extractor_class='pointnet', features_extractor_kwargs=dict(features_dim=128, mlp_dims=[32, 64, 128]), net_arch=[1024, 1024], log_std_bounds=(-10.0, 2.0))"
 sb3_pointcloud/Reacher3D-pointcloud-v0: *reacher3d
 
+# The velocity task (docs/envs.md, MovingReacher3D): 2 frames encoded by late fusion, with the CPU settings
+# the temporal experiment measured (docs/results.md, "Temporal encoding": 1.50 m after 1e4 steps, 3 seeds);
+# pick another temporal encoder with features_extractor_class='pointnet' (one-hot) or 'pointnet_motion'
+sb3_pointcloud/MovingReacher3D-v0: &moving_reacher3d
+  <<: *reacher3d
+  env_kwargs:
+    obs_mode: pointcloud
+    frame_stack: 2
+    image_size: 42
+  n_timesteps: !!float 1e4
+  batch_size: 32
+  policy_kwargs: "dict(features_extractor_class='pointnet_late', features_extractor_kwargs=dict(features_dim=128, mlp_dims=[32, 64, 128]), net_arch=[256, 256], log_std_bounds=(-10.0, 2.0))"
+sb3_pointcloud/MovingReacher3D-pointcloud-v0: *moving_reacher3d
+
 dmc-task: &dmc_task  # (anchor only) the DMC tasks: 3 stacked frames
   <<: *dmc
   env_kwargs:
