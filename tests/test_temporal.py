@@ -112,9 +112,10 @@ def test_plain_box_is_one_frame():
         assert cls(plain, **SMALL)(th.rand(2, N, 6)).shape == (2, 12)
 
 
+@pytest.mark.parametrize("k", [1, 2, 3])
 @pytest.mark.parametrize("name", sorted(ENCODERS))
-def test_drq_learns_saves_and_loads_with_each_encoder(name, tmp_path):
-    env = RandomCloudEnv(n_points=N, frame_stack=2, max_steps=5)
+def test_drq_learns_saves_and_loads_with_each_encoder(name, k, tmp_path):
+    env = RandomCloudEnv(n_points=N, frame_stack=k, max_steps=5)
     model = DrQ(
         "PointCloudPolicy",
         env,
@@ -133,7 +134,7 @@ def test_drq_learns_saves_and_loads_with_each_encoder(name, tmp_path):
     loaded = DrQ.load(tmp_path / "model", env=env)
     assert isinstance(loaded.policy.actor.features_extractor, ENCODERS[name])
     np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
-    assert loaded.observation_space.layout.frame_stack == 2
+    assert loaded.observation_space.layout.frame_stack == k
 
 
 @pytest.mark.slow
