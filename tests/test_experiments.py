@@ -163,6 +163,20 @@ def test_failed_run_leaves_no_marker_and_reuse(tmp_path, zoo_dir):
     assert status["reused"] == ["Fast SAC seed 0"] and status["ran"] == []
 
 
+def test_a_grid_run_in_parts_keeps_one_summary(tmp_path, zoo_dir):
+    """``--agents A`` then ``--agents B`` into one folder: the second summary still shows A's runs, and an
+    agent of the experiment with no run in the folder (C) is left out, as it was not asked for."""
+    full = fast_experiment(fast_agent("A"), fast_agent("B"), fast_agent("C"))
+    full.seeds, out = 1, tmp_path / "grid"
+    for label in ("A", "B"):
+        part = fast_experiment(*[a for a in full.agents if a.label == label])
+        part.seeds = 1
+        run_experiment(part, out, jobs=1, zoo_dir=zoo_dir, log=lambda _: None, summary_agents=full.agents)
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["rows"]) == ["A", "B"]
+    assert "| A | 1 | 200 |" in (out / "summary.md").read_text()
+
+
 def test_parallel_jobs(tmp_path, zoo_dir):
     exp = fast_experiment()
     status = run_experiment(exp, tmp_path / "p", jobs=2, zoo_dir=zoo_dir, log=lambda _: None)

@@ -46,7 +46,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--jobs", type=int, default=None, help="parallel runs (default: min(2, cpu count))")
     parser.add_argument("--out", default=None, help="output folder (default: runs/<name>)")
-    parser.add_argument("--agents", default=None, help="comma-separated agent labels to run (default: all)")
+    parser.add_argument(
+        "--agents",
+        default=None,
+        help="comma-separated agent labels to run (default: all); the summary also shows the other agents "
+        "with finished runs in --out",
+    )
     parser.add_argument(
         "--reuse", action="append", default=[], help="copy identical finished runs from this folder"
     )
@@ -89,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         print(list_experiments())
         return 0
     exp = get_experiment(args.name)
+    all_agents = list(exp.agents)
     if args.agents:
         wanted = [a.strip() for a in args.agents.split(",")]
         exp.agents = [a for a in exp.agents if a.label in wanted]
@@ -108,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {out}/point_stats.md ({time.perf_counter() - start:.0f} s)")
         return 0
 
-    from sb3_pointcloud.experiments.runner import run_experiment, summarize
+    from sb3_pointcloud.experiments.runner import run_experiment, summarize, with_finished_agents
 
     launcher = None
     refusals: tuple[type[Exception], ...] = ()  # a launcher's refusal to start: a message, not a traceback
@@ -147,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
 
     failed: list[str] = []
     if args.summary_only:
-        summarize(exp, out, seeds)
+        summarize(with_finished_agents(exp, all_agents, out, seeds), out, seeds)
     else:
         if (
             exp.gpu_sized
@@ -167,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                 reuse=args.reuse,
                 device=args.device,
                 launcher=launcher,
+                summary_agents=all_agents,
             )
         except refusals as error:
             print(f"error: {error}", file=sys.stderr)

@@ -28,7 +28,7 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -369,6 +369,7 @@ def run_experiment(
     device: str = "cpu",
     log: Callable[[str], None] = print,
     launcher: Launcher | None = None,
+    summary_agents: Sequence[AgentConfig] | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) every agent x seed of ``exp`` and write the learning curves and summary.
 
@@ -386,6 +387,9 @@ def run_experiment(
     :param log: progress messages.
     :param launcher: where the runs run (default: ``ProcessLauncher(jobs)``), e.g. a
         :class:`~sb3_pointcloud.experiments.cluster.SubmititLauncher` on Slurm.
+    :param summary_agents: the experiment's whole agent list when ``exp`` holds a subset of it (``--agents``):
+        the summary then also covers the other agents with finished runs in ``out`` (see
+        :func:`with_finished_agents`), so a grid run in parts keeps one summary.
     :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "summary": ...}``.
     """
     out = Path(out)
@@ -426,8 +430,24 @@ def run_experiment(
             )
 
     launcher.launch(todo, out, finished)
+    if summary_agents is not None:
+        exp = with_finished_agents(exp, summary_agents, out, seeds)
     summary = summarize(exp, out, seeds)
     return {**status, "summary": summary}
+
+
+def with_finished_agents(
+    exp: ExperimentConfig, all_agents: Sequence[AgentConfig], out: str | os.PathLike, seeds: int
+) -> ExperimentConfig:
+    """``exp`` with, in the order of ``all_agents``, its own agents and every other agent of ``all_agents``
+    that has finished runs in ``out``: the agents a summary of the folder should show."""
+    own = {agent.label: agent for agent in exp.agents}
+    agents = [
+        own.get(agent.label, agent)
+        for agent in all_agents
+        if agent.label in own or any(is_done(run_dir(out, agent, s)) for s in range(seeds))
+    ]
+    return replace(exp, agents=agents)
 
 
 def collect_results(
