@@ -33,6 +33,12 @@ def list_experiments() -> str:
     return "\n".join(lines)
 
 
+def _without_task(label: str, tasks: list[str]) -> str | None:
+    """``"DrQ CNN RGB 3 frames"`` for ``"cheetah-run DrQ CNN RGB 3 frames"`` (``None`` without a task)."""
+    task, _, rest = label.partition(" ")
+    return rest if task in tasks else None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m sb3_pointcloud.experiments",
@@ -51,6 +57,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="comma-separated agent labels to run (default: all); the summary also shows the other agents "
         "with finished runs in --out",
+    )
+    parser.add_argument(
+        "--tasks",
+        default=None,
+        help="multi-task experiments (planet-100k): comma-separated tasks to run, e.g. cheetah-run,reacher-easy "
+        "(default: all); --agents then also takes the labels without the task",
     )
     parser.add_argument(
         "--reuse", action="append", default=[], help="copy identical finished runs from this folder"
@@ -95,9 +107,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     exp = get_experiment(args.name)
     all_agents = list(exp.agents)
+    tasks = exp.extra.get("tasks", [])
+    if args.tasks:
+        wanted_tasks = [t.strip() for t in args.tasks.split(",")]
+        unknown = sorted(set(wanted_tasks) - set(tasks))
+        if unknown:
+            parser.error(f"{exp.name} has no task {unknown}; its tasks: {tasks}")
+        exp.agents = [a for a in exp.agents if a.label.split(" ", 1)[0] in wanted_tasks]
     if args.agents:
         wanted = [a.strip() for a in args.agents.split(",")]
-        exp.agents = [a for a in exp.agents if a.label in wanted]
+        exp.agents = [a for a in exp.agents if a.label in wanted or _without_task(a.label, tasks) in wanted]
         if not exp.agents:
             parser.error(f"no agent of {exp.name} among {wanted}")
     apply_overrides(exp, parse_assignments(args.hp), parse_assignments(args.env_kwargs))

@@ -126,6 +126,8 @@ class ExperimentConfig:
     :param normalize: ``(low, high)``: plot ``(return - low) / (high - low)``; ``None``: raw return.
     :param smoothing: moving-average window (episodes) of the learning curves.
     :param eval_episodes: deterministic evaluation episodes at the end of each run (0: none).
+    :param eval_every: also evaluate every this fraction of the budget (``evaluations.npz`` in the run
+        folder, as SB3's ``EvalCallback`` writes it; 0: only at the end).
     :param final_window: fraction of the last training episodes averaged as "final return".
     :param paper_timesteps: the paper's budget (agent steps), for the GPU command.
     :param gpu_sized: the paper's budget does not fit the CPU machine.
@@ -143,6 +145,7 @@ class ExperimentConfig:
     normalize: tuple[float, float] | None = None
     smoothing: int = 10
     eval_episodes: int = 0
+    eval_every: float = 0.0
     final_window: float = 0.1
     paper_timesteps: int | None = None
     gpu_sized: bool = False
@@ -442,6 +445,59 @@ def _temporal_dmc_agents(domain: str, task: str) -> list[AgentConfig]:
     return agents
 
 
+# --------------------------------------------------------------------------------------- PlaNet-100k
+#: The field's small DMC budget (PlaNet-100k): 100k simulator steps per task, i.e. ``100k / action repeat``
+#: agent steps, evaluated over 10 deterministic episodes every 10% of the budget.
+PLANET100K_SIM_STEPS = 100_000
+PLANET100K_EVAL_EVERY = 0.1
+PLANET100K_EVAL_EPISODES = 10
+#: The three agents of the PlaNet-100k experiment (3 frames each): the paper's one-hot stacking, the best
+#: temporal encoder of the MovingReacher3D grid (late fusion) and DrQ's own RGB CNN
+PLANET100K_AGENTS = {
+    "DrQ PointNet one-hot": ("pointcloud", "pointnet"),
+    "DrQ PointNet late fusion": ("pointcloud", "pointnet_late"),
+    "DrQ CNN RGB": ("rgb", None),
+}
+#: CPU sizes shared by the three agents (the multi-step experiment's: batch 32, K = M = 1, 256 x 256 heads,
+#: PointNet [32, 64, 128]; the CNN keeps DrQ's encoder); the buffer holds the whole 100k-step run
+PLANET100K_CPU_OVERRIDES: dict[str, Any] = dict(
+    batch_size=32,
+    K=1,
+    M=1,
+    policy_kwargs=dict(features_extractor_kwargs=dict(mlp_dims=[32, 64, 128]), net_arch=[256, 256]),
+)
+
+
+def planet100k_budget(domain: str, task: str) -> int:
+    """Agent steps of a PlaNet-100k run: ``100k / action repeat`` (cartpole-swingup 12.5k, ...)."""
+    return PLANET100K_SIM_STEPS // PLANET_ACTION_REPEAT[(domain, task)]
+
+
+def task_label(domain: str, task: str) -> str:
+    """``"cheetah-run"``: the task prefix of the labels of multi-task experiments."""
+    return f"{domain}-{task}"
+
+
+def _planet100k_agents() -> list[AgentConfig]:
+    """Every PlaNet task x the three agents, labelled ``"<domain>-<task> <agent> 3 frames"``."""
+    agents = []
+    for domain, task in PLANET_ACTION_REPEAT:
+        budget = planet100k_budget(domain, task)
+        for name, (obs_mode, encoder) in PLANET100K_AGENTS.items():
+            label = f"{task_label(domain, task)} {name} {frames_label(DMC_FRAME_STACK)}"
+            agent = dmc_agent(label, domain, task, obs_mode, augment=True, frame_stack=DMC_FRAME_STACK)
+            if encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads / batch / K, M
+                sizes = {**PLANET100K_CPU_OVERRIDES, "policy_kwargs": dict(net_arch=[256, 256])}
+            else:
+                sizes = merge_overrides(
+                    PLANET100K_CPU_OVERRIDES, dict(policy_kwargs=dict(features_extractor_class=encoder))
+                )
+            agent.overrides = merge_overrides(agent.overrides, {**sizes, "buffer_size": budget})
+            agent.timesteps = budget
+            agents.append(agent)
+    return agents
+
+
 # ------------------------------------------------------------------------------------------ ManiSkill
 #: The paper's ManiSkill tasks that ManiSkill3 has (PushChair and MoveBucket exist in ManiSkill2 only).
 MANISKILL_TASKS = ("OpenCabinetDrawer", "OpenCabinetDoor")
@@ -655,6 +711,20 @@ def _experiments() -> dict[str, ExperimentConfig]:
                 eval_episodes=10,
             )
         )
+    exps.append(
+        ExperimentConfig(
+            name="planet-100k",
+            description="PlaNet-100k on the CPU: the six PlaNet tasks at 100k simulator steps, DrQ PointNet "
+            "(one-hot, late fusion) vs DrQ's RGB CNN, 3 frames, CPU-sized networks; evaluated every 10% "
+            "(select tasks with --tasks).",
+            agents=_planet100k_agents(),  # each with its task's budget
+            normalize=(0.0, 1000.0),
+            ylabel="normalised return (return / 1000)",
+            eval_episodes=PLANET100K_EVAL_EPISODES,
+            eval_every=PLANET100K_EVAL_EVERY,
+            extra=dict(tasks=[task_label(d, t) for d, t in PLANET_ACTION_REPEAT]),
+        )
+    )
     for task in MANISKILL_TASKS:
         exps.append(
             ExperimentConfig(

@@ -116,8 +116,12 @@ def make_env(
     return wrapper(env) if wrapper is not None else env
 
 
+#: First seed of the evaluation episodes (training episodes use the run's seed)
+EVAL_SEED = 10_000
+
+
 def evaluate(
-    model: Any, env: gym.Env, episodes: int, seed: int = 10_000, info_keywords: Sequence[str] = ()
+    model: Any, env: gym.Env, episodes: int, seed: int = EVAL_SEED, info_keywords: Sequence[str] = ()
 ) -> dict[str, float]:
     """Deterministic returns (and the mean of ``info_keywords`` at episode end) over ``episodes`` episodes."""
     returns, infos = [], {k: [] for k in info_keywords}  # type: ignore[var-annotated]
@@ -191,6 +195,7 @@ class RunSpec:
     path: str
     zoo_dir: str
     eval_episodes: int = 0
+    eval_every: float = 0.0
     final_window: float = 0.1
     info_keywords: tuple[str, ...] = ()
     threads: int = 1
@@ -228,8 +233,22 @@ def execute(spec: RunSpec) -> dict[str, Any]:
     )
     policy = hp.pop("policy", "MlpPolicy")
     model = get_algo(spec.agent.algo)(policy, env, seed=spec.seed, device=spec.device, verbose=0, **hp)
+    callback, eval_env = None, None
+    if spec.eval_every > 0 and spec.eval_episodes > 0:
+        from stable_baselines3.common.callbacks import EvalCallback
+
+        eval_env = Monitor(make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"]))
+        eval_env.reset(seed=EVAL_SEED)
+        callback = EvalCallback(
+            model._wrap_env(eval_env, verbose=0),  # as the training env (VecTransposeImage for images)
+            n_eval_episodes=spec.eval_episodes,
+            eval_freq=max(1, round(spec.timesteps * spec.eval_every)),
+            log_path=str(path),  # evaluations.npz: timesteps, results (episode returns), ep_lengths
+            deterministic=True,
+            verbose=0,
+        )
     start = time.perf_counter()
-    model.learn(spec.timesteps)
+    model.learn(spec.timesteps, callback=callback)
     wall = time.perf_counter() - start
     model.save(path / "model.zip")
     env.close()
@@ -244,11 +263,27 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         hyperparams_source=source,
     )
     if spec.eval_episodes > 0:
-        eval_env = make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
-        result.update(evaluate(model, eval_env, spec.eval_episodes, info_keywords=spec.info_keywords))
+        eval_env = eval_env or make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
+        last = periodic_evaluations(path)
+        if last is not None and last["timesteps"][-1] == spec.timesteps and not spec.info_keywords:
+            # the last periodic evaluation was at the end of training: the same deterministic policy
+            result.update(eval_return=float(last["mean"][-1]), eval_return_std=float(last["std"][-1]))
+        else:
+            result.update(evaluate(model, eval_env, spec.eval_episodes, info_keywords=spec.info_keywords))
         eval_env.close()
     _write_json(path / DONE, result)
     return result
+
+
+def periodic_evaluations(path: str | os.PathLike) -> dict[str, np.ndarray] | None:
+    """The evaluations during training of a run (``evaluations.npz`` of SB3's ``EvalCallback``): agent
+    ``timesteps`` and the ``mean`` / ``std`` of the episode returns at each, or ``None`` if there were none."""
+    file = Path(path) / "evaluations.npz"
+    if not file.exists():
+        return None
+    with np.load(file) as data:
+        results = np.asarray(data["results"], dtype=float).reshape(len(data["timesteps"]), -1)
+        return dict(timesteps=np.asarray(data["timesteps"]), mean=results.mean(1), std=results.std(1))
 
 
 def _reuse(spec: RunSpec, reuse_dirs: Sequence[str | os.PathLike]) -> bool:
@@ -348,6 +383,7 @@ def plan_runs(
             path=str(run_dir(out, agent, seed)),
             zoo_dir=str(zoo_dir),
             eval_episodes=exp.eval_episodes,
+            eval_every=exp.eval_every,
             final_window=exp.final_window,
             info_keywords=tuple(exp.info_keywords),
             threads=threads,
