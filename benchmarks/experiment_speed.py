@@ -21,7 +21,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_pointcloud.experiments.configs import apply_overrides, get_experiment, parse_assignments
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
-from sb3_pointcloud.experiments.runner import get_algo, make_env
+from sb3_pointcloud.experiments.runner import get_algo
+from sb3_pointcloud.registry import make_env
 
 
 class _Clock(BaseCallback):

@@ -37,7 +37,8 @@ from tqdm import tqdm
 from train_step import _SpaceEnv, fill_buffer, matmul_rate, step_flops, synthetic_cloud
 
 from sb3_pointcloud.common import sparse_conv as sc
-from sb3_pointcloud.common.torch_layers import SparseConvExtractor, autocast, cpu_has_bf16_units
+from sb3_pointcloud.common.precision import autocast, cpu_has_bf16_units
+from sb3_pointcloud.common.torch_layers import SparseConvExtractor
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 

@@ -18,19 +18,16 @@ from sb3_pointcloud.common.augmentations import (
     make_augmentation,
 )
 from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
+from sb3_pointcloud.common.extractors import PointCloudDictExtractor
 from sb3_pointcloud.common.policies import PointCloudPolicy
-from sb3_pointcloud.common.torch_layers import (
-    DrQCNNExtractor,
-    PointCloudDictExtractor,
-    PointNetExtractor,
-    SparseConvExtractor,
-)
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 from sb3_pointcloud.common.wrappers import PointCloudFrameStack, PointCloudObservation
 from sb3_pointcloud.drq import DrQ, DrQPolicy
 from sb3_pointcloud.envs import register_envs
 from sb3_pointcloud.envs.gym_mujoco import register_gym_mujoco_envs
 from sb3_pointcloud.envs.maniskill import register_maniskill_envs
-from sb3_pointcloud.envs.mujoco_scene import FreeCamera, make_pointcloud_env
+from sb3_pointcloud.envs.mujoco_scene import FreeCamera
+from sb3_pointcloud.envs.pointcloud_env import make_pointcloud_env
 from sb3_pointcloud.pointcloud import (
     CameraFrame,
     PointCloudBox,

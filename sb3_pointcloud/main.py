@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,28 +20,44 @@ from stable_baselines3.common.monitor import Monitor
 import sb3_pointcloud  # noqa: F401  (registers envs and policies)
 from sb3_pointcloud.common.plotting import plot_learning_curves
 from sb3_pointcloud.drq import DrQ
-from sb3_pointcloud.envs.reacher3d import REACHER3D_ID
+from sb3_pointcloud.envs.ids import REACHER3D_ID, reacher3d_env_id
+from sb3_pointcloud.experiments.hyperparams import zoo_entry, zoo_eval
 
-REACHER3D_HYPERPARAMS = dict(  # paper, Appendix A.3 (Table "motivating example")
-    learning_rate=1e-3,
-    buffer_size=10_000,
-    learning_starts=300,
-    batch_size=128,
-    gamma=0.99,
-    tau=0.01,
-    encoder_tau=0.05,
-    ent_coef="auto_0.1",
-    actor_update_interval=2,
-    target_update_interval=2,
-)
-# Agent per obs mode: (label, policy, encoder kwargs); PointNet [32, 64, 128] -> 128, DrQ CNN -> 128
-# (Appendix A.3)
-REACHER3D_ENCODERS = {
-    "pointcloud": ("DrQ-PointNet", "PointCloudPolicy", dict(features_dim=128, mlp_dims=(32, 64, 128))),
-    "rgbd": ("DrQ-CNN (RGB-D)", "CnnPolicy", dict(features_dim=128)),
-    "rgb": ("DrQ-CNN (RGB)", "CnnPolicy", dict(features_dim=128)),
-    "state": ("DrQ-MLP (state)", "MlpPolicy", None),
+#: Agent per obs mode: (label, policy, zoo file, its entry). The hyperparameters are the paper's motivating
+#: example (Appendix A.3: PointNet [32, 64, 128] -> 128, DrQ CNN -> 128), read from the zoo file shipped with
+#: the package, the one source of the paper's values
+REACHER3D_AGENTS = {
+    "pointcloud": ("DrQ-PointNet", "PointCloudPolicy", "drq_pc.yml", REACHER3D_ID),
+    "rgbd": ("DrQ-CNN (RGB-D)", "CnnPolicy", "drq.yml", reacher3d_env_id("rgbd")),
+    "rgb": ("DrQ-CNN (RGB)", "CnnPolicy", "drq.yml", reacher3d_env_id("rgb")),
+    "state": ("DrQ-MLP (state)", "MlpPolicy", "drq_pc.yml", REACHER3D_ID),
 }
+#: The SAC / DrQ values taken from the entry (its actor / critic sizes, augmentations and K, M are DrQ's
+#: defaults, and its env kwargs the env's)
+ALGORITHM_KEYS = (
+    "learning_rate",
+    "buffer_size",
+    "learning_starts",
+    "batch_size",
+    "gamma",
+    "tau",
+    "encoder_tau",
+    "ent_coef",
+    "actor_update_interval",
+    "target_update_interval",
+)
+
+
+def reacher3d_hyperparams(obs_mode: str) -> tuple[str, str, dict[str, Any]]:
+    """``(label, policy, DrQ kwargs)`` of the main job's agent for ``obs_mode``, from the shipped zoo file."""
+    label, policy, file, key = REACHER3D_AGENTS[obs_mode]
+    entry, source = zoo_entry(file, key)
+    if entry is None:
+        raise FileNotFoundError(f"The main job's hyperparameters are missing: {source}")
+    hyperparams: dict[str, Any] = {k: entry[k] for k in ALGORITHM_KEYS}
+    encoder = {"features_extractor_kwargs": zoo_eval(entry["policy_kwargs"])["features_extractor_kwargs"]}
+    hyperparams["policy_kwargs"] = {} if obs_mode == "state" else encoder
+    return label, policy, hyperparams
 
 
 def evaluate_distance(model, env: gym.Env, episodes: int, seed: int) -> float:
@@ -72,12 +89,9 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
 
     args.output.mkdir(parents=True, exist_ok=True)
-    agent, policy, encoder_kwargs = REACHER3D_ENCODERS[args.obs_mode]
-    hyperparams: dict = dict(REACHER3D_HYPERPARAMS)
-    policy_kwargs: dict = {} if encoder_kwargs is None else dict(features_extractor_kwargs=encoder_kwargs)
+    agent, policy, hyperparams = reacher3d_hyperparams(args.obs_mode)
     if args.net_arch is not None:
-        policy_kwargs["net_arch"] = args.net_arch
-    hyperparams["policy_kwargs"] = policy_kwargs
+        hyperparams["policy_kwargs"]["net_arch"] = args.net_arch
     if args.learning_starts is not None:
         hyperparams["learning_starts"] = args.learning_starts
     env = Monitor(gym.make(REACHER3D_ID, obs_mode=args.obs_mode), str(args.output / "train"))

@@ -11,12 +11,8 @@ from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
 
 from sb3_pointcloud.common.algo_policies import PointCloudActorCriticPolicy, PointCloudTD3Policy
 from sb3_pointcloud.common.contrib_policies import PointCloudCrossQPolicy, PointCloudTQCPolicy
-from sb3_pointcloud.common.torch_layers import (
-    DrQCNNExtractor,
-    PointCloudDictExtractor,
-    PointNetExtractor,
-    SparseConvExtractor,
-)
+from sb3_pointcloud.common.extractors import PointCloudDictExtractor
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 from sb3_pointcloud.policy_aliases import point_cloud_policies, register_policy_aliases
 
 register_policy_aliases()

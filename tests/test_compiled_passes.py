@@ -65,13 +65,13 @@ def test_compile_passes_needs_the_fused_pool():
 
 def test_a_failing_compile_warns_once_and_runs_eagerly(monkeypatch):
     """No working toolchain (no C++ compiler or Python headers): the same numbers, eagerly, with a warning."""
-    from sb3_pointcloud.common import torch_layers
+    from sb3_pointcloud.common import precision
 
     def broken(*args):
         raise RuntimeError("no compiler")
 
-    monkeypatch.setattr(torch_layers, "_compile_failure", None)
-    monkeypatch.setattr(torch_layers, "_compiled_pool", lambda: broken)
+    monkeypatch.setattr(precision, "_compile_failure", None)
+    monkeypatch.setattr(precision, "_compiled_pool", lambda: broken)
     eager, compiled = _pair("bf16")
     x = th.rand(CHUNK, N_POINTS, 6)
     with th.no_grad(), pytest.warns(RuntimeWarning, match="compile_passes: torch.compile failed"):
@@ -79,4 +79,4 @@ def test_a_failing_compile_warns_once_and_runs_eagerly(monkeypatch):
     with th.no_grad():
         th.testing.assert_close(out, eager(x))
         compiled(x)  # eager from now on, without the failing compile
-    assert isinstance(torch_layers._compile_failure, RuntimeError)
+    assert isinstance(precision._compile_failure, RuntimeError)

@@ -229,7 +229,7 @@ def test_reacher3d_agents_use_their_own_zoo_entries():
 
 def test_downsampling_env_split():
     pytest.importorskip("dm_control")
-    from sb3_pointcloud.experiments.runner import make_env
+    from sb3_pointcloud.registry import make_env
 
     agent = EXPERIMENTS["downsampling"].agents[0]
     env = make_env(agent.env_id, agent.env_kwargs)
@@ -241,7 +241,8 @@ def test_downsampling_env_split():
 
 
 def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
-    from sb3_pointcloud.experiments.runner import make_env, random_reference
+    from sb3_pointcloud.experiments.runner import random_reference
+    from sb3_pointcloud.registry import make_env
 
     exp = EXPERIMENTS["temporal"]
     frames = {}

@@ -8,14 +8,12 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
-from sb3_pointcloud.common.torch_layers import (
-    DrQCNNExtractor,
+from sb3_pointcloud.common.extractors import (
     PointCloudDictExtractor,
-    PointNetExtractor,
-    SparseConvExtractor,
     default_extractor_class,
     get_extractor_class,
 )
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
 CLOUD = PointCloudBox(PointCloudLayout(("x", "y", "z", "r", "g", "b"), 32, 2))

@@ -10,7 +10,7 @@ from envs import TINY, RandomImageEnv, make_env
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
-from sb3_pointcloud.common import torch_layers
+from sb3_pointcloud.common import precision
 from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
@@ -92,13 +92,13 @@ def test_auto_precision_is_bf16_for_pointnet_on_a_cpu_with_bf16_units(monkeypatc
     assert model.policy.mixed_precision == "auto"
     encoder = model.critic.features_extractor
     assert encoder.requested_precision == "auto"
-    units, compiler = torch_layers.cpu_has_bf16_units(), torch_layers.have_cpp_compiler()
+    units, compiler = precision.cpu_has_bf16_units(), precision.have_cpp_compiler()
     expected = ("bf16", compiler) if units else (None, False)
     assert (encoder.mixed_precision, encoder.compile_passes) == expected
     model.learn(total_timesteps=32)
     # the choice is made per batch device: fp32 on GPUs and on CPUs without the units
-    assert torch_layers.resolve_auto_precision(th.device("cuda")) == (None, False)
-    monkeypatch.setattr(torch_layers, "cpu_has_bf16_units", lambda: False)
+    assert precision.resolve_auto_precision(th.device("cuda")) == (None, False)
+    monkeypatch.setattr(precision, "cpu_has_bf16_units", lambda: False)
     encoder(th.as_tensor(model.observation_space.sample()[None]))
     assert (encoder.mixed_precision, encoder.compile_passes) == (None, False)
     model.save(tmp_path / "m.zip")

@@ -21,10 +21,10 @@ from sb3_pointcloud.envs.mujoco_scene import (
     MujocoCameraFrames,
     MujocoCameraRig,
     ground_geoms,
-    make_pointcloud_env,
     segmentation_groups,
     subtree_geoms,
 )
+from sb3_pointcloud.envs.pointcloud_env import make_pointcloud_env
 from sb3_pointcloud.pointcloud import (
     DropGroups,
     GroupSampler,

@@ -37,11 +37,11 @@ def test_import_does_not_pull_heavy_optional_packages():
 
 
 def test_common_depends_on_nothing_above_it():
-    """`common/` (extractors, buffers, policies) imports only itself, `pointcloud/` and the leaf
-    `viz.colors`: no cycle with `drq/` (the aliases are registered by `sb3_pointcloud.policy_aliases`)."""
+    """`common/` (extractors, buffers, policies) imports only itself and `pointcloud/`: no cycle with
+    `drq/` (the aliases are registered by `sb3_pointcloud.policy_aliases`) nor with `viz/`."""
     import ast
 
-    allowed = ("sb3_pointcloud.common", "sb3_pointcloud.pointcloud", "sb3_pointcloud.viz.colors")
+    allowed = ("sb3_pointcloud.common", "sb3_pointcloud.pointcloud")
     offending = []
     for path in (ROOT / "sb3_pointcloud" / "common").rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):

@@ -7,13 +7,9 @@ import torch as th
 from envs import TINY, check_fresh_process_load, extractor_kwargs, make_env
 from stable_baselines3 import SAC
 
+from sb3_pointcloud.common.extractors import PointCloudDictExtractor
 from sb3_pointcloud.common.policies import PointCloudActor, PointCloudPolicy
-from sb3_pointcloud.common.torch_layers import (
-    DrQCNNExtractor,
-    PointCloudDictExtractor,
-    PointNetExtractor,
-    SparseConvExtractor,
-)
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 from sb3_pointcloud.policy_aliases import register_policy_aliases
 
 register_policy_aliases()

@@ -471,7 +471,7 @@ def test_sparse_conv_benchmark_runs_and_writes_its_plot(tmp_path):
     import sys
     from pathlib import Path
 
-    from sb3_pointcloud.common.torch_layers import cpu_has_bf16_units
+    from sb3_pointcloud.common.precision import cpu_has_bf16_units
 
     root = Path(__file__).resolve().parents[1]
     cmd = [

@@ -13,13 +13,13 @@ from gymnasium import spaces
 import sb3_pointcloud  # noqa: F401  (registers the ids)
 from sb3_pointcloud import DrQ
 from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
+from sb3_pointcloud.common.extractors import PointCloudDictExtractor, get_extractor_class
 from sb3_pointcloud.common.temporal import (
     LateFusionPointNetExtractor,
     MotionPointNetExtractor,
     nearest_displacements,
     split_frames,
 )
-from sb3_pointcloud.common.torch_layers import PointCloudDictExtractor, get_extractor_class
 from sb3_pointcloud.envs.moving_reacher3d import reference_distances
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 from sb3_pointcloud.pointcloud.stacking import stack_frames

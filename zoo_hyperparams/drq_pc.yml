@@ -65,6 +65,21 @@ dmc-task: &dmc_task  # (anchor only) the DMC tasks: 3 stacked frames
     obs_mode: pointcloud
     frame_stack: 3
 
+# The paper's released DMC settings (lz1oceani/pointcloud_rl: configs/mfrl/drq/dm_control/pn_shift.py and
+# base/pn_base.py) where they differ from its text (Appendix A, the entries above): gamma 0.95 (text 0.99),
+# the shift Unif(-0.04, 0.04) in x and height only (GlobalRotScaleTrans, translation_range=[0.04, 0, 0.04];
+# text: Unif(0.15) on all axes) and PointNet without LayerNorm after its first layer (ignore_first_ln=True).
+# Batch 256, warm-up 1000, K = M = 2, 3 frames and alpha's Adam betas (0.5, 0.999) are the same in both.
+# Not an env id: select it with `hyperparams_key: dmc-paper-code` (experiment agents, e.g. planet-100k's
+# "paper code" agent) or copy it under an env id for RL Zoo.
+dmc-paper-code: &dmc_paper_code
+  <<: *dmc_task
+  gamma: 0.95
+  augmentations:
+    shift:
+      c: [0.04, 0.0, 0.04]
+  policy_kwargs: "dict(features_extractor_class='pointnet', features_extractor_kwargs=dict(features_dim=50, mlp_dims=[64, 128, 256], ignore_first_ln=True), net_arch=[1024, 1024], log_std_bounds=(-10.0, 2.0))"
+
 # PlaNet benchmark (DMC, camera 0, 84x84 back-projected; agent points per task are the env default)
 sb3_pointcloud/dmc-cartpole-swingup-v0: &cartpole
   <<: *dmc_task

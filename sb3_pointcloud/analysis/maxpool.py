@@ -18,7 +18,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from torch import nn
 
-from sb3_pointcloud.common.torch_layers import PointCloudDictExtractor, PointNetExtractor
+from sb3_pointcloud.common.extractors import PointCloudDictExtractor
+from sb3_pointcloud.common.torch_layers import PointNetExtractor
 
 PAPER_URL = "https://arxiv.org/abs/2306.06799"
 

@@ -21,7 +21,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
 
-from sb3_pointcloud.common.torch_layers import is_point_cloud_space, visual_key
+from sb3_pointcloud.common.preprocessing import is_point_cloud_space, visual_key
 
 PAPER_URL = "https://arxiv.org/abs/2306.06799"
 

@@ -1,7 +1,7 @@
 """``"PointCloudPolicy"`` for SB3's other algorithms: PPO / A2C (and sb3-contrib's TRPO), TD3 / DDPG.
 
 Each class is the algorithm's stock policy with the package's default features extractor for the
-observation space (PointNet for a point-cloud Box, :class:`~sb3_pointcloud.common.torch_layers.
+observation space (PointNet for a point-cloud Box, :class:`~sb3_pointcloud.common.extractors.
 PointCloudDictExtractor` for ``Dict(points, state)``, the DrQ CNN for images) and extractor names
 (``"pointnet"``, ``"sparseconv"``, ``"cnn"``) accepted for ``features_extractor_class``. Nothing else
 changes, so the algorithms train exactly as with ``MlpPolicy`` plus that extractor. sb3-contrib's TQC and
@@ -20,10 +20,11 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_pointcloud.common.torch_layers import default_extractor_class, get_extractor_class
+from sb3_pointcloud.common.checks import CheckedObservationsMixin
+from sb3_pointcloud.common.extractors import default_extractor_class, get_extractor_class
 
 
-class PointCloudExtractorMixin:
+class PointCloudExtractorMixin(CheckedObservationsMixin):
     """Resolves ``features_extractor_class`` before the stock policy's ``__init__``: ``None`` gives the
     default extractor of the observation space, a name gives the registered class.
 

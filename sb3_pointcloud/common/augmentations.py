@@ -21,7 +21,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import is_image_space
 from torch import nn
 
-from sb3_pointcloud.common.torch_layers import is_point_cloud_space, visual_key
+from sb3_pointcloud.common.preprocessing import is_point_cloud_space, visual_key
 from sb3_pointcloud.pointcloud.layout import default_layout, get_layout
 
 Obs = th.Tensor | dict[str, th.Tensor]
@@ -110,15 +110,28 @@ class RandomShift3D(PointCloudAugmentation):
 
     Paper: https://arxiv.org/abs/2306.06799
 
-    :param c: half-width of the shift, in the units of xyz.
+    :param c: half-width of the shift, in the units of xyz: one for all axes, or one per axis ``(x, y, z)``
+        (the paper's released DMC configs: ``[0.04, 0, 0.04]``, x and height only).
     """
 
-    def __init__(self, observation_space: spaces.Space | None = None, c: float = 0.15, **kwargs: Any):
+    def __init__(
+        self, observation_space: spaces.Space | None = None, c: float | Sequence[float] = 0.15, **kwargs: Any
+    ):
         super().__init__(observation_space, **kwargs)
+        if not isinstance(c, (int, float)):
+            c = [float(v) for v in c]
+            if len(c) != 3 or min(c) < 0:
+                raise ValueError(f"RandomShift3D's c is a half-width >= 0 or one per axis (x, y, z), got {c}")
+        elif c < 0:
+            raise ValueError(f"RandomShift3D's c is a half-width >= 0, got {c}")
         self.c = c
 
     def augment(self, x: th.Tensor) -> th.Tensor:
-        shift = self.uniform(-self.c, self.c, x.shape[0], 1, 3, like=x)
+        if isinstance(self.c, list):  # per axis: the same draws, scaled per axis
+            c = th.tensor(self.c, device=x.device, dtype=x.dtype)
+            shift = (2 * self.rand(x.shape[0], 1, 3, like=x) - 1) * c
+        else:
+            shift = self.uniform(-self.c, self.c, x.shape[0], 1, 3, like=x)
         return th.cat([x[..., :3] + shift, x[..., 3:]], dim=-1)
 
 

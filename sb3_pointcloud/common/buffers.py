@@ -22,7 +22,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples, Repla
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_pointcloud.common.point_decoding import decode_runs, numba_available
-from sb3_pointcloud.pointcloud.layout import PointCloudLayout, default_layout
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY, PointCloudLayout, default_layout
 
 try:
     # Check memory used by replay buffer when possible (as SB3 does)
@@ -30,7 +30,6 @@ try:
 except ImportError:
     psutil = None
 
-POINTS_KEY = "points"
 _INT16_MAX = 32767
 _UNIT_SCALE = np.ones(1, dtype=np.float32)
 
@@ -74,8 +73,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
     - one-hot frame ids and channels the observation space fixes (``low == high``): not stored, rebuilt
       at sample time (an observation outside its space is not detected there).
 
-    Non-finite values (NaN, inf) in any stored channel and observations of the wrong shape raise
-    ``ValueError``: nothing is stored silently wrong.
+    Non-finite values (NaN, inf) in any stored channel or in a Dict observation's other entries
+    (``"state"``), and observations of the wrong shape, raise ``ValueError`` at ``add``, before anything
+    of the transition is written: nothing is stored silently wrong, and nothing stored is overwritten.
 
     Frame sharing: ``obs`` reuses the frames of the previous ``next_obs`` of the same env when the two
     are equal (checked exactly on the float32 arrays, so a reset, or a new ``learn()`` call, is detected
@@ -330,16 +330,17 @@ class PointCloudReplayBuffer(ReplayBuffer):
                         f"{sorted([POINTS_KEY, *self.extra_keys])}"
                     )
             points, next_points = obs[POINTS_KEY], next_obs[POINTS_KEY]
-            for key in self.extra_keys:
-                self.extra_obs[key][self.pos] = np.array(obs[key]).reshape(self.extra_obs[key].shape[1:])
-                self.extra_next_obs[key][self.pos] = np.array(next_obs[key]).reshape(
-                    self.extra_obs[key].shape[1:]
-                )
+            extra = {key: self._check_extra(obs[key], key, "obs") for key in self.extra_keys}
+            next_extra = {key: self._check_extra(next_obs[key], key, "next_obs") for key in self.extra_keys}
         else:
             assert not isinstance(next_obs, dict)
-            points, next_points = obs, next_obs
+            points, next_points, extra, next_extra = obs, next_obs, {}, {}
         points = self._check_points(points, "obs").reshape(self.n_envs, k, n, -1)
         next_points = self._check_points(next_points, "next_obs").reshape(self.n_envs, k, n, -1)
+        # Everything is checked before anything is written: a rejected transition leaves the buffer as it was
+        for key in self.extra_keys:
+            self.extra_obs[key][self.pos] = extra[key]
+            self.extra_next_obs[key][self.pos] = next_extra[key]
 
         # Decide, per env and stack position, which frame counter each of the 2k frames gets:
         # an existing counter (shared frame) or a new one (frames to write, in `new_frames` order)
@@ -392,7 +393,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
             self.pos = 0
 
     def _check_points(self, points: Any, name: str) -> np.ndarray:
-        """float32 ``(n_envs, k * N, C)`` points, or a ValueError naming the expected shape."""
+        """float32 ``(n_envs, k * N, C)`` finite points, or a ValueError naming the expected shape or the
+        channels holding NaN / inf."""
         points = np.asarray(points, dtype=np.float32)
         expected = (self.n_envs, *self.points_shape)
         if points.shape != expected and not (self.n_envs == 1 and points.shape == expected[1:]):
@@ -400,7 +402,36 @@ class PointCloudReplayBuffer(ReplayBuffer):
                 f"{name} point cloud has shape {points.shape}, expected {expected} "
                 f"(n_envs, k * N, C) for the buffer's space {self.points_shape}"
             )
+        finite = np.isfinite(points)
+        if not finite.all():
+            bad = [
+                self.layout.channel_names[c]
+                for c in np.flatnonzero(~finite.reshape(-1, finite.shape[-1]).all(0))
+            ]
+            raise ValueError(
+                f"Point clouds must be finite to be stored in the replay buffer, got "
+                f"{np.count_nonzero(~finite)} NaN/inf values in {name}'s channels {bad}"
+            )
         return points
+
+    def _check_extra(self, value: Any, key: str, name: str) -> np.ndarray:
+        """One step's ``(n_envs, *shape)`` entry ``key`` of a Dict observation, finite, in the buffer's dtype;
+        a ValueError naming the entry otherwise (before anything is stored)."""
+        store = self.extra_obs[key]
+        try:
+            array = np.asarray(value).reshape(store.shape[1:])
+        except (ValueError, TypeError):
+            raise ValueError(
+                f"{name} entry {key!r} has shape {np.shape(value)}, expected {store.shape[1:]} "
+                "(n_envs, *space.shape)"
+            ) from None
+        non_finite = np.count_nonzero(~np.isfinite(array)) if np.issubdtype(array.dtype, np.floating) else 0
+        if non_finite:
+            raise ValueError(
+                f"{name} entry {key!r} holds {non_finite} NaN/inf values: the env produced non-finite "
+                "state; it cannot be stored in the replay buffer"
+            )
+        return array.astype(store.dtype, copy=False)
 
     def _ensure_capacity(self, num_new: int, min_reused: int) -> None:
         """Grow the frame ring if writing ``num_new`` frames would overwrite a frame still referenced."""
@@ -423,13 +454,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     def _write_frames(self, frames: np.ndarray) -> None:
         """Encode ``(m, N, C_frame)`` float32 frames into the ring at the next ``m`` counters."""
-        finite = np.isfinite(frames)
-        if not finite.all():
-            bad = [self.layout.channel_names[c] for c in np.flatnonzero(~finite.all(axis=(0, 1)))]
-            raise ValueError(
-                f"Point clouds must be finite to be stored in the replay buffer, got "
-                f"{np.count_nonzero(~finite)} NaN/inf values in channels {bad}"
-            )
+        # (finite: checked by _check_points before anything is written)
         xyz_codes, scales = self._encode_xyz(frames[..., :3])
         encoded = {"xyz": xyz_codes}
         for name, channels in self.groups.items():

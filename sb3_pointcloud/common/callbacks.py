@@ -21,10 +21,9 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 
-from sb3_pointcloud.pointcloud.layout import PointCloudLayout, default_layout
-from sb3_pointcloud.viz.colors import frame_colors, group_colors, height_colors
+from sb3_pointcloud.pointcloud.colors import frame_colors, group_colors, height_colors
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY, PointCloudLayout, default_layout
 
-POINTS_KEY = "points"
 __all__ = ["PointCloudTensorboardCallback"]
 COLOR_MODES = ("rgb", "group", "frame")
 SOURCES = ("new_obs", "replay_buffer")

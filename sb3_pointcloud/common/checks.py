@@ -41,6 +41,36 @@ def check_finite_observation(obs: Any, where: str) -> None:
             )
 
 
+def check_observation_keys(obs: Any, space: Any, where: str) -> None:
+    """Raise ``ValueError`` unless ``obs`` has the structure of ``space``: a dict with exactly its keys for a
+    ``spaces.Dict``, an array (not a dict) otherwise; SB3 would raise a bare ``KeyError`` deep inside."""
+    from gymnasium import spaces
+
+    if isinstance(space, spaces.Dict):
+        if not isinstance(obs, Mapping):
+            keys = sorted(space.spaces)
+            raise ValueError(f"{where} takes a dict with keys {keys}, got {type(obs).__name__}")
+        missing, extra = sorted(set(space.spaces) - set(obs)), sorted(set(obs) - set(space.spaces))
+        if missing or extra:
+            raise ValueError(
+                f"Observation given to {where} has keys {sorted(obs)}, the observation space "
+                f"{sorted(space.spaces)} (missing {missing}, unknown {extra})"
+            )
+    elif isinstance(obs, Mapping):
+        raise ValueError(f"{where} takes an array for the space {space}, got a dict with keys {sorted(obs)}")
+
+
+class CheckedObservationsMixin:
+    """For SB3 policies: ``predict`` (``obs_to_tensor``) rejects observations whose keys do not match the
+    observation space with a ``ValueError`` (wrong shapes are SB3's own ``ValueError``)."""
+
+    observation_space: Any
+
+    def obs_to_tensor(self, observation: Any) -> Any:
+        check_observation_keys(observation, self.observation_space, "predict")
+        return super().obs_to_tensor(observation)  # type: ignore[misc]
+
+
 def as_whole_number(value: Any, name: str, minimum: int = 1) -> int:
     """``value`` as an int >= ``minimum``: ints and whole floats (``2.0`` from YAML or ``-params``) pass,
     anything else raises ``ValueError``."""

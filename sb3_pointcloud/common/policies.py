@@ -21,14 +21,10 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import Actor, SACPolicy
 from torch import nn
 
-from sb3_pointcloud.common.checks import check_finite_observation
-from sb3_pointcloud.common.torch_layers import (
-    AUTO_PRECISION,
-    PointNetExtractor,
-    check_mixed_precision,
-    default_extractor_class,
-    get_extractor_class,
-)
+from sb3_pointcloud.common.checks import CheckedObservationsMixin, check_finite_observation
+from sb3_pointcloud.common.extractors import default_extractor_class, get_extractor_class
+from sb3_pointcloud.common.precision import AUTO_PRECISION, check_mixed_precision
+from sb3_pointcloud.common.torch_layers import PointNetExtractor
 
 #: Paper's actor log-std bounds (Appendix A), tighter than SB3's ``[-20, 2]``.
 LOG_STD_BOUNDS = (-10.0, 2.0)
@@ -89,12 +85,12 @@ class PointCloudActor(Actor):
         return self.action_dist.log_prob_from_params(mean_actions, log_std, **kwargs)
 
 
-class PointCloudPolicy(SACPolicy):
+class PointCloudPolicy(CheckedObservationsMixin, SACPolicy):
     """SAC policy for point clouds: SB3's :class:`~stable_baselines3.sac.policies.SACPolicy` with a default
     features extractor chosen from the observation space and the paper's actor log-std bounds.
 
     Default extractors: :class:`~sb3_pointcloud.common.torch_layers.PointNetExtractor` for a point-cloud
-    Box, :class:`~sb3_pointcloud.common.torch_layers.PointCloudDictExtractor` for a Dict (``"points"`` +
+    Box, :class:`~sb3_pointcloud.common.extractors.PointCloudDictExtractor` for a Dict (``"points"`` +
     ``"state"``), :class:`~sb3_pointcloud.common.torch_layers.DrQCNNExtractor` for images.
     Pick another with ``features_extractor_class`` (a class or ``"pointnet"``, ``"sparseconv"``, ``"cnn"``).
 
@@ -105,7 +101,7 @@ class PointCloudPolicy(SACPolicy):
         weights, fp32 features, so the actor / critic heads, losses and targets stay fp32); ``None``: fp32;
         ``"auto"`` (default): bf16 with compiled passes for PointNet on a CPU with bf16 matrix units (AMX /
         AVX512-BF16), where bf16 is measured to train as well and 2x faster; fp32 for the other extractors,
-        other CPUs and GPUs (:func:`~sb3_pointcloud.common.torch_layers.resolve_auto_precision`).
+        other CPUs and GPUs (:func:`~sb3_pointcloud.common.precision.resolve_auto_precision`).
     :param kwargs: the other parameters are those of :class:`~stable_baselines3.sac.policies.SACPolicy`.
     """
 

@@ -48,7 +48,7 @@ def _machine_tag() -> str:
 
 
 def _missing_tools() -> list[str]:
-    from sb3_pointcloud.common.torch_layers import have_cpp_compiler  # torch_layers imports this module
+    from sb3_pointcloud.common.precision import have_cpp_compiler
 
     missing = []
     if not have_cpp_compiler():

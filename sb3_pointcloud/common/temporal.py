@@ -18,13 +18,15 @@ its frames) and replay buffers are unchanged:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from sb3_pointcloud.common.torch_layers import EXTRACTORS, PointNetExtractor, check_point_cloud_space
+from sb3_pointcloud.common.preprocessing import check_batch_shape, check_point_cloud_space
+from sb3_pointcloud.common.torch_layers import PointNetExtractor
 from sb3_pointcloud.pointcloud.layout import PointCloudLayout, default_layout
 
 
@@ -67,6 +69,8 @@ class LateFusionPointNetExtractor(BaseFeaturesExtractor):
     :param frame_features_dim: features of each frame (default ``features_dim``).
     :param mlp_dims: widths of the shared per-point MLP.
     :param mixed_precision: ``"bf16"`` or ``None``, as for :class:`PointNetExtractor`.
+    :param pointnet_kwargs: the frame encoder's other :class:`PointNetExtractor` arguments (``fused_pool``,
+        ``compile_passes``, ``ignore_first_ln``).
     """
 
     def __init__(
@@ -76,6 +80,7 @@ class LateFusionPointNetExtractor(BaseFeaturesExtractor):
         frame_features_dim: int | None = None,
         mlp_dims: Sequence[int] = (64, 128, 256),
         mixed_precision: str | None = None,
+        **pointnet_kwargs: Any,
     ):
         _, self.layout = frame_layout(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
@@ -83,13 +88,14 @@ class LateFusionPointNetExtractor(BaseFeaturesExtractor):
         frame_space = spaces.Box(-float("inf"), float("inf"), (n, c))
         frame_dim = features_dim if frame_features_dim is None else frame_features_dim
         self.frame_encoder = PointNetExtractor(
-            frame_space, frame_dim, mlp_dims, mixed_precision=mixed_precision
+            frame_space, frame_dim, mlp_dims, mixed_precision=mixed_precision, **pointnet_kwargs
         )
         self.fusion = nn.Sequential(
             nn.Linear(self.layout.frame_stack * frame_dim, features_dim), nn.LayerNorm(features_dim)
         )
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__)
         frames = split_frames(observations, self.layout)  # (B, k, N, C)
         b, k, n, c = frames.shape
         per_frame = self.frame_encoder(frames.reshape(b * k, n, c)).reshape(b, -1)  # time order kept
@@ -108,6 +114,7 @@ class MotionPointNetExtractor(BaseFeaturesExtractor):
     :param features_dim: output features.
     :param mlp_dims: widths of the shared per-point MLP.
     :param mixed_precision: ``"bf16"`` or ``None``, as for :class:`PointNetExtractor`.
+    :param pointnet_kwargs: the encoder's other :class:`PointNetExtractor` arguments.
     """
 
     def __init__(
@@ -116,18 +123,19 @@ class MotionPointNetExtractor(BaseFeaturesExtractor):
         features_dim: int = 50,
         mlp_dims: Sequence[int] = (64, 128, 256),
         mixed_precision: str | None = None,
+        **pointnet_kwargs: Any,
     ):
         space, self.layout = frame_layout(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
         num_points, num_channels = space.shape
         with_motion = spaces.Box(-float("inf"), float("inf"), (num_points, num_channels + 3))
-        self.encoder = PointNetExtractor(with_motion, features_dim, mlp_dims, mixed_precision=mixed_precision)
+        self.encoder = PointNetExtractor(
+            with_motion, features_dim, mlp_dims, mixed_precision=mixed_precision, **pointnet_kwargs
+        )
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__)
         with th.no_grad():  # a function of the input only
             motion = nearest_displacements(split_frames(observations, self.layout))
         motion = motion.reshape(observations.shape[0], -1, 3).to(observations.dtype)
         return self.encoder(th.cat([observations, motion], dim=-1))
-
-
-EXTRACTORS.update(pointnet_late=LateFusionPointNetExtractor, pointnet_motion=MotionPointNetExtractor)

@@ -7,8 +7,9 @@ Appendix A, and are SB3 :class:`~stable_baselines3.common.torch_layers.BaseFeatu
 - :class:`SparseConvExtractor`: point MLP, voxel pooling (max, or the paper code's mean over distinct
   points), 3 submanifold sparse 3D convs, global max-pool.
 - :class:`DrQCNNExtractor`: the image encoder of DrQ (https://arxiv.org/abs/2004.13649).
-- :class:`PointCloudDictExtractor`: one of the above on ``"points"`` (or the image key) + the other entries
-  (``"state"``) flattened and concatenated.
+
+Names, defaults per space and the Dict extractor: :mod:`sb3_pointcloud.common.extractors`; precision:
+:mod:`sb3_pointcloud.common.precision`.
 
 Point-cloud inputs are float ``(B, k*N, C)`` batches (see :mod:`sb3_pointcloud.pointcloud.layout`): every
 channel (xyz, rgb, segmentation, frame one-hot) is a per-point input feature.
@@ -16,114 +17,43 @@ channel (xyz, rgb, segmentation, frame one-hot) is a per-point input feature.
 
 from __future__ import annotations
 
-import contextlib
-import functools
-import os
-import shutil
-import warnings
 from collections.abc import Sequence
-from typing import Any
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.preprocessing import get_flattened_obs_dim, is_image_space
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
-from torch.nn import functional as F
 
 from sb3_pointcloud.common import sparse_conv as sc
+from sb3_pointcloud.common.precision import (
+    AUTO_PRECISION,
+    MIXED_PRECISION_DTYPES,
+    LowPrecisionMLP,
+    autocast,
+    check_mixed_precision,
+    resolve_auto_precision,
+)
+from sb3_pointcloud.common.preprocessing import check_batch_shape, check_point_cloud_space
 
 PAPER_URL = "https://arxiv.org/abs/2306.06799"
 
 
-def is_point_cloud_space(space: spaces.Space) -> bool:
-    """A 2D float ``Box((N, C >= 3))`` (e.g. a ``PointCloudBox``)."""
-    return (
-        isinstance(space, spaces.Box)
-        and len(space.shape) == 2
-        and space.shape[1] >= 3
-        and not is_image_space(space, check_channels=False)
-    )
-
-
-def check_point_cloud_space(space: spaces.Space, name: str) -> spaces.Box:
-    """Return ``space`` if it is a point-cloud Box, else raise a ValueError saying what to use instead."""
-    if isinstance(space, spaces.Dict):
-        raise ValueError(
-            f"{name} takes a point-cloud Box((N, C)), got a Dict space; use PointCloudDictExtractor "
-            "(the default of PointCloudPolicy / DrQPolicy for Dict observations)"
-        )
-    if isinstance(space, spaces.Box) and len(space.shape) == 3:
-        raise ValueError(
-            f"{name} takes a point-cloud Box((N, C)), got an image space {space}; use DrQCNNExtractor"
-        )
-    if not is_point_cloud_space(space):
-        raise ValueError(f"{name} takes a float point-cloud Box((N, C>=3)), got {space}")
-    assert isinstance(space, spaces.Box)
-    return space
-
-
-def mlp_ln(in_dim: int, dims: Sequence[int], last_activation: bool = False) -> nn.Sequential:
-    """Linear layers with LayerNorm + ReLU after each but the last (unless ``last_activation``)."""
+def mlp_ln(
+    in_dim: int, dims: Sequence[int], last_activation: bool = False, first_norm: bool = True
+) -> nn.Sequential:
+    """Linear layers with LayerNorm + ReLU after each but the last (unless ``last_activation``); without
+    ``first_norm``, the first layer is followed by ReLU alone (the paper code's ``ignore_first_ln``)."""
     layers: list[nn.Module] = []
     for i, d in enumerate(dims):
         layers.append(nn.Linear(in_dim, d))
         if i < len(dims) - 1 or last_activation:
-            # in-place ReLU is safe: LayerNorm's backward does not need its output
-            layers += [nn.LayerNorm(d), nn.ReLU(inplace=True)]
+            # in-place ReLU is safe: neither LayerNorm's nor Linear's backward needs its output
+            layers += (
+                [nn.LayerNorm(d), nn.ReLU(inplace=True)] if (i > 0 or first_norm) else [nn.ReLU(inplace=True)]
+            )
         in_dim = d
     return nn.Sequential(*layers)
-
-
-#: ``mixed_precision`` names and the autocast dtype of each
-MIXED_PRECISION_DTYPES: dict[str, th.dtype] = {"bf16": th.bfloat16}
-
-
-#: ``mixed_precision="auto"``: bf16 where it is measured to train as well as fp32 and faster (PointNet on a
-#: CPU with bf16 matrix units, docs/results.md "bf16 mixed precision"), fp32 elsewhere
-AUTO_PRECISION = "auto"
-
-
-def check_mixed_precision(mixed_precision: str | None, allow_auto: bool = False) -> str | None:
-    """``None`` (fp32), a key of :data:`MIXED_PRECISION_DTYPES` or (with ``allow_auto``) ``"auto"``, else a
-    ``ValueError``."""
-    allowed = [*MIXED_PRECISION_DTYPES, *([AUTO_PRECISION] if allow_auto else [])]
-    if mixed_precision is not None and mixed_precision not in allowed:
-        raise ValueError(f"mixed_precision must be None (fp32) or one of {allowed}, got {mixed_precision!r}")
-    return mixed_precision
-
-
-@functools.cache
-def cpu_has_bf16_units() -> bool:
-    """Whether this CPU has bf16 matrix units (Intel AMX or AVX512-BF16), where bf16 matmuls run several
-    times faster than fp32; elsewhere bf16 is emulated and slower."""
-    try:
-        return bool(th.cpu._is_amx_tile_supported() or th.cpu._is_avx512_bf16_supported())
-    except AttributeError:  # private helpers of torch.cpu, absent in some builds
-        return False
-
-
-@functools.cache
-def have_cpp_compiler() -> bool:
-    """Whether ``torch.compile``'s CPU backend finds a C++ compiler (``$CXX``, ``g++`` or ``clang++``)."""
-    return any(shutil.which(c) for c in (os.environ.get("CXX", ""), "g++", "clang++") if c)
-
-
-def resolve_auto_precision(device: th.device) -> tuple[str | None, bool]:
-    """``mixed_precision="auto"`` on ``device``: ``("bf16", compile_passes)`` on a CPU with bf16 matrix units
-    (the passes compiled when a C++ compiler is there), else ``(None, False)`` (fp32)."""
-    if device.type == "cpu" and cpu_has_bf16_units():
-        return "bf16", have_cpp_compiler()
-    return None, False
-
-
-def autocast(mixed_precision: str | None, device: th.device) -> contextlib.AbstractContextManager:
-    """``torch.autocast`` to the dtype of ``mixed_precision`` on ``device`` (CPU or CUDA), or a no-op: matmuls
-    and convolutions run in bf16 (the CPU's AMX / AVX512-BF16 units, a GPU's tensor cores) on fp32 master
-    weights, while autocast keeps reductions such as LayerNorm statistics in fp32."""
-    if mixed_precision is None:
-        return contextlib.nullcontext()
-    return th.autocast(device_type=device.type, dtype=MIXED_PRECISION_DTYPES[mixed_precision])
 
 
 #: On CPU, fp32 points per chunk of the chunked PointNet passes (a chunk's activations stay in cache;
@@ -159,6 +89,8 @@ class PointNetExtractor(BaseFeaturesExtractor):
     :param mlp_dims: widths of the shared per-point MLP.
     :param fused_pool: the fast pooling above; ``False`` runs the plain reference (per-point features with
         autograd, then ``amax``): same numbers, slower.
+    :param ignore_first_ln: no LayerNorm after the first layer (ReLU only), as the paper's released DMC
+        configs build PointNet (``ignore_first_ln=True``); the text gives no such exception.
     :param mixed_precision: ``"bf16"`` runs the encoder under bf16 autocast (fp32 weights, fp32 output
         features, so the heads, losses and targets stay fp32); ``None``: fp32; ``"auto"`` (the default of
         :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`): bf16 with compiled passes on a CPU with
@@ -182,6 +114,7 @@ class PointNetExtractor(BaseFeaturesExtractor):
         fused_pool: bool = True,
         mixed_precision: str | None = None,
         compile_passes: bool | None = None,
+        ignore_first_ln: bool = False,
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
@@ -194,7 +127,9 @@ class PointNetExtractor(BaseFeaturesExtractor):
         self.use_precision_of(th.device("cpu"))
         dims = list(mlp_dims)
         # all layers but the last (each followed by LayerNorm + ReLU), then the last one (no activation)
-        self.point_mlp = mlp_ln(space.shape[1], dims[:-1], last_activation=True)
+        self.point_mlp = mlp_ln(
+            space.shape[1], dims[:-1], last_activation=True, first_norm=not ignore_first_ln
+        )
         self.point_out = nn.Linear(dims[-2] if len(dims) > 1 else space.shape[1], dims[-1])
         self.head = nn.Sequential(nn.Linear(dims[-1], features_dim), nn.LayerNorm(features_dim))
 
@@ -213,6 +148,7 @@ class PointNetExtractor(BaseFeaturesExtractor):
         self.compile_passes = compile_auto if self.requested_compile is None else self.requested_compile
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__)
         if self.requested_precision == AUTO_PRECISION:
             self.use_precision_of(observations.device)
         with autocast(self.mixed_precision, observations.device):
@@ -280,116 +216,6 @@ class PointNetExtractor(BaseFeaturesExtractor):
         if one_dtype is not None:
             return th.cat([one_dtype.argmax_over_points(c) for c in chunks])
         return th.cat([self._chunk_features(c).max(dim=1).indices for c in chunks])
-
-
-def _mlp_in_one_dtype(
-    points: th.Tensor, layers: list[tuple[str, tuple[Any, ...]]], out_weight_t: th.Tensor
-) -> th.Tensor:
-    """``(M, C_in)`` points through ``layers`` (see :class:`LowPrecisionMLP`) and the last weight."""
-    h = points.to(out_weight_t.dtype)
-    for kind, args in layers:
-        if kind == "linear":
-            h = F.linear(h, *args)
-        elif kind == "norm":
-            h = F.layer_norm(h, *args)
-        else:
-            h = h.relu_()  # h is the fresh output of a Linear or LayerNorm
-    return h @ out_weight_t
-
-
-def _max_over_points(
-    points: th.Tensor, layers: list[tuple[str, tuple[Any, ...]]], out_weight_t: th.Tensor, indices: bool
-) -> th.Tensor:
-    """Max-pool over the points of ``(B, N, C_in)``: the ``(B, C_out)`` maxima (pre-bias, in the layers'
-    dtype) or, with ``indices``, the winning point of each (sample, channel)."""
-    b, n, c = points.shape
-    h = _mlp_in_one_dtype(points.reshape(b * n, c), layers, out_weight_t).reshape(b, n, -1)
-    return h.max(dim=1).indices if indices else h.amax(dim=1)
-
-
-_compiled_max_over_points: Any = None
-#: the first error of a compiled pass, after which every pass runs eagerly
-_compile_failure: Exception | None = None
-
-
-def _compiled_pool() -> Any:
-    """``torch.compile`` of :func:`_max_over_points`, made on first use (one graph per chunk shape and
-    dtype; the weights are inputs, so optimizer steps do not recompile)."""
-    global _compiled_max_over_points
-    if _compiled_max_over_points is None:
-        _compiled_max_over_points = th.compile(_max_over_points, dynamic=False)
-    return _compiled_max_over_points
-
-
-class LowPrecisionMLP:
-    """A ``mlp_ln`` stack and a last weight run with every activation in one dtype, LayerNorm included
-    (autocast would run LayerNorm in fp32 and convert each activation twice; on CPU, LayerNorm's memory
-    traffic is then the largest cost of a bf16 PointNet pass). Weights are converted once per pass.
-    No autograd: for the argmax / inference passes of :class:`PointNetExtractor`.
-
-    :param mlp: the ``mlp_ln`` stack (Linear, LayerNorm, ReLU modules).
-    :param out_weight: the last layer's weight (its bias does not move the max).
-    :param dtype: the dtype of every activation (bf16 for mixed precision).
-    :param compiled: run :meth:`max_over_points` / :meth:`argmax_over_points` through ``torch.compile``
-        (fused LayerNorm + ReLU + casts + max-pool) for chunks of ``compiled_samples`` samples.
-    :param compiled_samples: the chunk size that is compiled (``None``: every shape); other shapes (the
-        last, smaller chunk, acting on one observation) run eagerly rather than compile again.
-    """
-
-    def __init__(
-        self,
-        mlp: nn.Sequential,
-        out_weight: th.Tensor,
-        dtype: th.dtype,
-        compiled: bool = False,
-        compiled_samples: int | None = None,
-    ):
-        self.dtype = dtype
-        self.compiled = compiled
-        self.compiled_samples = compiled_samples
-        self.layers: list[tuple[str, tuple[Any, ...]]] = []
-        for module in mlp:
-            if isinstance(module, nn.Linear):
-                bias = None if module.bias is None else module.bias.to(dtype)
-                self.layers.append(("linear", (module.weight.to(dtype), bias)))
-            elif isinstance(module, nn.LayerNorm):
-                weight = None if module.weight is None else module.weight.to(dtype)
-                bias = None if module.bias is None else module.bias.to(dtype)
-                self.layers.append(("norm", (module.normalized_shape, weight, bias, module.eps)))
-            else:
-                self.layers.append(("relu", ()))
-        self.out_weight_t = out_weight.to(dtype).t()
-
-    def __call__(self, points: th.Tensor) -> th.Tensor:
-        """``(..., C_in)`` points -> ``(prod(...), C_out)`` pre-bias features, in ``dtype``."""
-        with th.autocast(device_type=points.device.type, enabled=False):
-            return _mlp_in_one_dtype(points.reshape(-1, points.shape[-1]), self.layers, self.out_weight_t)
-
-    def _pool(self, points: th.Tensor, indices: bool) -> th.Tensor:
-        global _compile_failure
-        use_compiled = self.compiled and self.compiled_samples in (None, points.shape[0])
-        with th.autocast(device_type=points.device.type, enabled=False):
-            if use_compiled and _compile_failure is None:
-                try:
-                    return _compiled_pool()(points, self.layers, self.out_weight_t, indices)
-                except Exception as error:  # no working toolchain (e.g. Python headers missing): run eagerly
-                    _compile_failure = error
-                    warnings.warn(
-                        f"compile_passes: torch.compile failed ({type(error).__name__}: {error}); PointNet's "
-                        "passes run eagerly from now on (same numbers, slower). Install a C++ compiler and "
-                        "the Python headers, or pass features_extractor_kwargs=dict(compile_passes=False).",
-                        RuntimeWarning,
-                        stacklevel=2,
-                    )
-            return _max_over_points(points, self.layers, self.out_weight_t, indices)
-
-    def max_over_points(self, points: th.Tensor) -> th.Tensor:
-        """``(B, N, C_in)`` -> ``(B, C_out)`` max over the points of the pre-bias features, in ``dtype``."""
-        return self._pool(points, indices=False)
-
-    def argmax_over_points(self, points: th.Tensor) -> th.Tensor:
-        """``(B, N, C_in)`` -> ``(B, C_out)`` index of the point that wins each channel's max."""
-        return self._pool(points, indices=True)
 
 
 #: On CPU, points per chunk of the sparse-conv encoder (samples never share voxels, so the whole encoder
@@ -525,6 +351,7 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         return chunks
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__)
         if self.backend == "spconv":
             return self._spconv_forward(observations)
         with autocast(self.mixed_precision, observations.device):
@@ -642,101 +469,7 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
         self.head = nn.Sequential(*layers)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__)
         with autocast(self.mixed_precision, observations.device):
             features = self.head(self.convs(observations))
         return features.float()
-
-
-EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {
-    "pointnet": PointNetExtractor,
-    "sparseconv": SparseConvExtractor,
-    "cnn": DrQCNNExtractor,
-}
-
-
-def get_extractor_class(name: str | type[BaseFeaturesExtractor]) -> type[BaseFeaturesExtractor]:
-    """Extractor class from its config name (``"pointnet"``, ``"sparseconv"``, ``"cnn"``, the temporal
-    ``"pointnet_late"`` and ``"pointnet_motion"``) or the class."""
-    if isinstance(name, type):
-        return name
-    from sb3_pointcloud.common import temporal  # noqa: F401  (builds on PointNet; registers its encoders)
-
-    try:
-        return EXTRACTORS[name.lower()]
-    except KeyError:
-        raise ValueError(f"Unknown extractor {name!r}, choose from {sorted(EXTRACTORS)}") from None
-
-
-def visual_key(space: spaces.Dict) -> str:
-    """The visual entry of a Dict space: ``"points"``, else the first point-cloud or image entry."""
-    if "points" in space.spaces:
-        return "points"
-    for key, sub in space.spaces.items():
-        if is_point_cloud_space(sub) or is_image_space(sub, check_channels=False):
-            return key
-    raise ValueError(f"No point-cloud ('points') or image entry in Dict space {space}")
-
-
-def default_visual_extractor(space: spaces.Space) -> type[BaseFeaturesExtractor]:
-    """PointNet for point clouds, the DrQ CNN for images."""
-    if is_point_cloud_space(space):
-        return PointNetExtractor
-    if isinstance(space, spaces.Box) and len(space.shape) == 3:
-        return DrQCNNExtractor
-    raise ValueError(f"No visual extractor for {space}: expected a point-cloud Box((N, C)) or an image Box")
-
-
-def default_extractor_class(space: spaces.Space) -> type[BaseFeaturesExtractor]:
-    """The default extractor of a space: Dict -> :class:`PointCloudDictExtractor`, point cloud -> PointNet,
-    image -> DrQ CNN, vector -> SB3's ``FlattenExtractor``."""
-    if isinstance(space, spaces.Dict):
-        return PointCloudDictExtractor
-    if isinstance(space, spaces.Box) and len(space.shape) == 1:
-        return FlattenExtractor
-    return default_visual_extractor(space)
-
-
-class PointCloudDictExtractor(BaseFeaturesExtractor):
-    """Visual features of the ``"points"`` (or image) entry concatenated with the other entries flattened
-    (proprioceptive ``"state"``): ``features_dim = visual features_dim + state dim``.
-
-    Paper: https://arxiv.org/abs/2306.06799 (Appendix A, ManiSkill: visual features ⊕ proprioception).
-
-    :param observation_space: a Dict space with a point-cloud or image entry.
-    :param visual_extractor_class: extractor of the visual entry (class or ``"pointnet"``,
-        ``"sparseconv"``, ``"cnn"``); default PointNet for clouds, DrQ CNN for images.
-    :param features_dim: output features of the visual extractor.
-    :param visual_extractor_kwargs: other keyword arguments of the visual extractor.
-    :param key: the visual entry; default ``"points"`` or the first point-cloud / image entry.
-    :param mixed_precision: passed to the visual extractor (``"bf16"`` or ``None``).
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        visual_extractor_class: type[BaseFeaturesExtractor] | str | None = None,
-        features_dim: int = 50,
-        visual_extractor_kwargs: dict[str, Any] | None = None,
-        key: str | None = None,
-        mixed_precision: str | None = None,
-    ):
-        if not isinstance(observation_space, spaces.Dict):
-            raise ValueError(f"PointCloudDictExtractor takes a Dict space, got {observation_space}")
-        self.key = key or visual_key(observation_space)
-        vis_space = observation_space[self.key]
-        cls = (
-            default_visual_extractor(vis_space) if visual_extractor_class is None else visual_extractor_class
-        )
-        visual_kwargs = dict(visual_extractor_kwargs or {})
-        if mixed_precision is not None:
-            visual_kwargs["mixed_precision"] = mixed_precision
-        visual = get_extractor_class(cls)(vis_space, features_dim=features_dim, **visual_kwargs)
-        self.other_keys = [k for k in observation_space.spaces if k != self.key]
-        state_dim = sum(get_flattened_obs_dim(observation_space[k]) for k in self.other_keys)
-        super().__init__(observation_space, visual.features_dim + state_dim)
-        self.visual = visual
-
-    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        feats = [self.visual(observations[self.key])]
-        feats += [observations[k].flatten(start_dim=1) for k in self.other_keys]
-        return th.cat(feats, dim=1)

@@ -9,7 +9,8 @@ point-cloud and image agents with DrQ (Kostrikov et al., https://arxiv.org/abs/2
 - critic loss (DrQ eq. 4): ``1/M sum_m 1/2 sum_i (Q_i(f(aug_m(s)), a) - y)^2``, which trains ``f``;
 - then, as DrQ's ``update_actor_and_alpha``: the features of the first augmented copy ``aug_1(s)`` are
   recomputed by the encoder the critic step just updated, detached, and feed SAC's actor loss and DrQ's
-  temperature loss ``alpha (-log pi(a|s) - target_entropy)`` (alpha's Adam with betas (0.5, 0.999)).
+  temperature loss ``alpha (-log pi(a|s) - target_entropy)`` (alpha's Adam with betas (0.5, 0.999), from the
+  paper's released configs; DrQ's ``drq.py`` uses Adam's defaults).
 """
 
 from __future__ import annotations
@@ -30,11 +31,12 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_pointcloud.common.augmentations import Augmentation, make_augmentation
-from sb3_pointcloud.common.buffers import POINTS_KEY, PointCloudReplayBuffer
+from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
 from sb3_pointcloud.common.checks import as_whole_number, check_finite_observation
 from sb3_pointcloud.common.policies import PointCloudActor
-from sb3_pointcloud.common.torch_layers import is_point_cloud_space
+from sb3_pointcloud.common.preprocessing import is_point_cloud_space
 from sb3_pointcloud.drq.policies import DrQCnnPolicy, DrQMlpPolicy, DrQMultiInputPolicy, DrQPolicy
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY
 
 SelfDrQ = TypeVar("SelfDrQ", bound="DrQ")
 
@@ -85,7 +87,8 @@ class DrQ(SAC):
         (and K = M = 1).
     :param K: augmented copies of the next observation averaged in the target.
     :param M: augmented copies of the observation in the critic loss.
-    :param alpha_betas: Adam betas of the temperature optimizer (DrQ's ``(0.5, 0.999)``).
+    :param alpha_betas: Adam betas of the temperature optimizer (``(0.5, 0.999)``, the paper's released
+        configs; DrQ's code uses Adam's defaults ``(0.9, 0.999)``).
     :param actor_on_critic_features: feed the actor and temperature losses the (detached) features that
         the critic step computed, before its update, instead of re-encoding after it (``False``: DrQ's and
         the paper's code). Saves one encoder pass; see ``docs/results.md`` for its effect on SparseConv.
@@ -191,7 +194,7 @@ class DrQ(SAC):
                 f"DrQ needs a DrQPolicy (DrQ's gradient routing), got {type(self.policy).__name__}"
             )
         self.augment = make_augmentation(self.augmentations, self.observation_space).to(self.device)
-        # DrQ's temperature optimizer (its betas), in place of SB3's
+        # The temperature optimizer of the paper's released configs (Adam, betas (0.5, 0.999)), not SB3's
         if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
             self.ent_coef_optimizer = th.optim.Adam(
                 [self.log_ent_coef], lr=self.lr_schedule(1), betas=self.alpha_betas

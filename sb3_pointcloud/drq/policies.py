@@ -20,8 +20,10 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_pointcloud.common.extractors import PointCloudDictExtractor
 from sb3_pointcloud.common.policies import LOG_STD_BOUNDS, PointCloudActor, PointCloudPolicy
-from sb3_pointcloud.common.torch_layers import AUTO_PRECISION, DrQCNNExtractor, PointCloudDictExtractor
+from sb3_pointcloud.common.precision import AUTO_PRECISION
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor
 
 #: DrQ's actor and critic MLPs: 2 hidden layers of 1024 units.
 DRQ_NET_ARCH = [1024, 1024]
@@ -32,7 +34,7 @@ class DrQPolicy(PointCloudPolicy):
 
     The encoder is ``critic.features_extractor`` (also ``actor.features_extractor``, the same object); the
     critic optimizer holds it, the actor optimizer does not. Default extractor: PointNet for point clouds,
-    the DrQ CNN for images, :class:`~sb3_pointcloud.common.torch_layers.PointCloudDictExtractor` for Dicts.
+    the DrQ CNN for images, :class:`~sb3_pointcloud.common.extractors.PointCloudDictExtractor` for Dicts.
 
     Paper: https://arxiv.org/abs/2306.06799
 

@@ -12,7 +12,7 @@
 - ``sb3_pointcloud/<Name>-v5`` for Gymnasium's MuJoCo locomotion set (``HalfCheetah``, ``Hopper``,
   ``Walker2d``, ``Ant``, ``Humanoid``, ``HumanoidStandup``, ``Swimmer``) seen from their ``track`` camera
   (:func:`~sb3_pointcloud.envs.gym_mujoco.make_gym_mujoco`). Any other MuJoCo scene:
-  :func:`~sb3_pointcloud.envs.mujoco_scene.make_pointcloud_env`.
+  :func:`~sb3_pointcloud.envs.pointcloud_env.make_pointcloud_env`.
 
 All take ``obs_mode=`` (``"state"``, ``"rgb"``, ``"rgbd"`` or ``"pointcloud"``, the default) and
 ``frame_stack=``, plus the keyword arguments of their factory, e.g.
@@ -31,43 +31,19 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_pointcloud.envs.obs_modes import OBS_MODES
-
-NAMESPACE = "sb3_pointcloud"
-REACHER3D_ID = f"{NAMESPACE}/Reacher3D-v0"
-MOVING_REACHER3D_ID = f"{NAMESPACE}/MovingReacher3D-v0"
-#: MovingReacher3D's multi-step chase task: 10 steps per episode, at most 8 m per axis per step, so the agent
-#: must intercept the moving target (``gym.make(MOVING_REACHER3D_ID, **CHASE_KWARGS)``)
-CHASE_KWARGS: dict[str, Any] = dict(episode_steps=10, action_scale=8.0)
-#: Frames the DMC envs stack by default: the paper's code and DrQ stack 3 in every DMC experiment (clouds
-#: along the points axis with one-hot frame ids, images and states along channels).
-DMC_FRAME_STACK = 3
-# The PlaNet tasks (kept in sync with sb3_pointcloud.envs.dmc.PLANET_TASKS; not imported from there
-# so that registration stays free of dm_control).
-DMC_TASKS = (
-    ("cartpole", "swingup"),
-    ("reacher", "easy"),
-    ("cheetah", "run"),
-    ("finger", "spin"),
-    ("ball_in_cup", "catch"),
-    ("walker", "walk"),
+from sb3_pointcloud.envs.ids import (
+    CHASE_KWARGS,
+    DMC_FRAME_STACK,
+    DMC_TASKS,
+    MOVING_REACHER3D_ID,
+    NAMESPACE,
+    PLANET_TASKS,
+    REACHER3D_ID,
+    dmc_env_id,
+    moving_reacher3d_env_id,
+    reacher3d_env_id,
 )
-
-
-def dmc_env_id(domain: str, task: str, obs_mode: str | None = None) -> str:
-    """Registered id of a PlaNet task, optionally with ``obs_mode`` baked in."""
-    mode = f"-{obs_mode}" if obs_mode else ""
-    return f"{NAMESPACE}/dmc-{domain}-{task}{mode}-v0"
-
-
-def reacher3d_env_id(obs_mode: str | None = None) -> str:
-    """Registered id of 3D Reacher, optionally with ``obs_mode`` baked in."""
-    return f"{NAMESPACE}/Reacher3D{f'-{obs_mode}' if obs_mode else ''}-v0"
-
-
-def moving_reacher3d_env_id(obs_mode: str | None = None) -> str:
-    """Registered id of the moving-target 3D Reacher, optionally with ``obs_mode`` baked in."""
-    return f"{NAMESPACE}/MovingReacher3D{f'-{obs_mode}' if obs_mode else ''}-v0"
+from sb3_pointcloud.envs.obs_modes import OBS_MODES
 
 
 def env_ids(with_modes: bool = False) -> list[str]:
@@ -111,7 +87,6 @@ def register_envs() -> None:
 # Heavy classes (they import mujoco / dm_control), loaded on first access.
 _LAZY = {
     "DMCEnv": "dmc",
-    "PLANET_TASKS": "dmc",
     "make_dmc": "dmc",
     "dmc_processor": "dmc",
     "MovingReacher3DEnv": "moving_reacher3d",

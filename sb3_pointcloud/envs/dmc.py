@@ -33,14 +33,13 @@ Seeding: ``reset(seed=s)`` reseeds the task's ``RandomState`` from ``s``, so epi
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_pointcloud.envs import DMC_FRAME_STACK
+from sb3_pointcloud.envs.ids import DMC_FRAME_STACK, PLANET_TASKS
 from sb3_pointcloud.envs.obs_modes import (
     BASE_MODES,
     check_num_points,
@@ -56,17 +55,6 @@ from sb3_pointcloud.pointcloud.processing import DistanceClip, GroundSplit, Grou
 ensure_headless_gl()
 from dm_control import suite  # noqa: E402  (after choosing the GL backend)
 
-# (domain, task) -> (PlaNet action repeat, paper's target number of agent points).
-PLANET_TASKS: dict[tuple[str, str], tuple[int, int]] = OrderedDict(
-    [
-        (("cartpole", "swingup"), (8, 256)),
-        (("reacher", "easy"), (4, 256)),
-        (("cheetah", "run"), (4, 256)),
-        (("finger", "spin"), (2, 384)),
-        (("ball_in_cup", "catch"), (4, 128)),
-        (("walker", "walk"), (2, 384)),
-    ]
-)
 EPISODE_SIM_STEPS = 1000
 DISTANCE_CLIP = 10.0
 GROUND_TOLERANCE = 0.008

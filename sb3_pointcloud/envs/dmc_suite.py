@@ -25,7 +25,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_pointcloud.envs import DMC_FRAME_STACK
+from sb3_pointcloud.envs.ids import DMC_FRAME_STACK
 from sb3_pointcloud.envs.mujoco_scene import (
     DEFAULT_MAX_DISTANCE,
     CameraSpec,
@@ -68,7 +68,7 @@ def check_suite_task(domain: str, task: str) -> None:
 
 def suite_action_repeat(domain: str, task: str) -> int:
     """PlaNet's action repeat for the PlaNet tasks, :data:`DEFAULT_ACTION_REPEAT` for the others."""
-    from sb3_pointcloud.envs.dmc import PLANET_TASKS
+    from sb3_pointcloud.envs.ids import PLANET_TASKS
 
     return PLANET_TASKS.get((domain, task), (DEFAULT_ACTION_REPEAT, 0))[0]
 
@@ -90,7 +90,8 @@ def dmc_suite_processor(
     :param num_points: agent points (``None``: the paper's target on PlaNet tasks, else 256).
     :param frame: ``"world"`` or ``"camera_xy"`` (``None``: see the module docstring).
     """
-    from sb3_pointcloud.envs.dmc import PLANET_TASKS, dmc_processor
+    from sb3_pointcloud.envs.dmc import dmc_processor
+    from sb3_pointcloud.envs.ids import PLANET_TASKS
 
     if (domain, task) in PLANET_TASKS:
         return dmc_processor(domain, task, frame or "camera_xy", num_points)

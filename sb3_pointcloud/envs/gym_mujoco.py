@@ -2,7 +2,7 @@
 
 ``gym.make("sb3_pointcloud/HalfCheetah-v5")`` is ``gym.make("HalfCheetah-v5")`` (same dynamics, rewards,
 terminations and 1000-step time limit) observed as a cloud:
-:func:`~sb3_pointcloud.envs.mujoco_scene.make_pointcloud_env` with the env's ``"track"`` camera (it follows
+:func:`~sb3_pointcloud.envs.pointcloud_env.make_pointcloud_env` with the env's ``"track"`` camera (it follows
 the centre of mass, so the cloud is in the ``camera_xy`` frame: world orientation and height, origin
 under the camera), 84x84 pixels, exact depth, and
 :func:`~sb3_pointcloud.envs.mujoco_scene.default_mujoco_processor` (10 m clip, ground = the floor geom by
@@ -26,10 +26,10 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_pointcloud.envs.mujoco_scene import CameraSpec, make_pointcloud_env
+from sb3_pointcloud.envs.ids import NAMESPACE
+from sb3_pointcloud.envs.mujoco_scene import CameraSpec
 from sb3_pointcloud.envs.obs_modes import OBS_MODES
-
-NAMESPACE = "sb3_pointcloud"
+from sb3_pointcloud.envs.pointcloud_env import make_pointcloud_env
 
 #: Gymnasium id -> agent points of the default processor (mean robot points per frame before sampling,
 #: 2 random-policy episodes of 200 steps, ``track`` camera at 84x84: HalfCheetah 296, Hopper 215,
@@ -76,7 +76,7 @@ def make_gym_mujoco(
     :param cameras: cameras (``None``: ``["track"]``).
     :param frame_stack: frames to stack.
     :param include_state: ``Dict(points, state)`` with Gymnasium's observation as the state.
-    :param kwargs: :func:`~sb3_pointcloud.envs.mujoco_scene.make_pointcloud_env` keyword arguments
+    :param kwargs: :func:`~sb3_pointcloud.envs.pointcloud_env.make_pointcloud_env` keyword arguments
         (``width``, ``height``, ``render_kwargs`` ...) and the Gymnasium env's own.
     """
     if gym_id not in GYM_MUJOCO_TASKS:

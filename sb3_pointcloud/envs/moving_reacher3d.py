@@ -40,8 +40,8 @@ from gymnasium import spaces
 
 from sb3_pointcloud.common.checks import as_whole_number
 from sb3_pointcloud.common.wrappers.pointcloud import PointCloudSequenceObservation
-from sb3_pointcloud.envs import CHASE_KWARGS as CHASE_KWARGS  # re-exported
-from sb3_pointcloud.envs import MOVING_REACHER3D_ID as MOVING_REACHER3D_ID
+from sb3_pointcloud.envs.ids import CHASE_KWARGS as CHASE_KWARGS  # re-exported
+from sb3_pointcloud.envs.ids import MOVING_REACHER3D_ID as MOVING_REACHER3D_ID
 from sb3_pointcloud.envs.obs_modes import (
     BASE_MODES,
     channel_stacked_space,

@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_pointcloud.envs import REACHER3D_ID as REACHER3D_ID  # re-exported
+from sb3_pointcloud.envs.ids import REACHER3D_ID as REACHER3D_ID  # re-exported
 from sb3_pointcloud.envs.obs_modes import (
     BASE_MODES,
     check_num_points,

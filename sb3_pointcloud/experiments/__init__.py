@@ -4,7 +4,8 @@
 ``python -m sb3_pointcloud.experiments list`` prints the experiments with their one-line commands.
 """
 
-from sb3_pointcloud.experiments.configs import EXPERIMENTS, AgentConfig, ExperimentConfig, get_experiment
+from sb3_pointcloud.experiments.configs import EXPERIMENTS, get_experiment
 from sb3_pointcloud.experiments.runner import run_experiment, summarize
+from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
 __all__ = ["EXPERIMENTS", "AgentConfig", "ExperimentConfig", "get_experiment", "run_experiment", "summarize"]

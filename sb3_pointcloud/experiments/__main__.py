@@ -20,6 +20,7 @@ import time
 
 from sb3_pointcloud.experiments.configs import EXPERIMENTS, apply_overrides, get_experiment, parse_assignments
 from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR
+from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
 
 def list_experiments() -> str:
@@ -33,10 +34,28 @@ def list_experiments() -> str:
     return "\n".join(lines)
 
 
-def _without_task(label: str, tasks: list[str]) -> str | None:
-    """``"DrQ CNN RGB 3 frames"`` for ``"cheetah-run DrQ CNN RGB 3 frames"`` (``None`` without a task)."""
-    task, _, rest = label.partition(" ")
-    return rest if task in tasks else None
+def select_agents(exp: ExperimentConfig, tasks: str | None, agents: str | None) -> list[AgentConfig]:
+    """The agents of ``exp`` on the comma-separated ``tasks`` (multi-task experiments, whose labels begin with
+    the task) and with the comma-separated ``agents`` labels (with or without the task); ``None``: all."""
+    known_tasks = exp.extra.get("tasks", [])
+    selected = list(exp.agents)
+    if tasks:
+        wanted_tasks = [t.strip() for t in tasks.split(",")]
+        unknown = sorted(set(wanted_tasks) - set(known_tasks))
+        if unknown:
+            raise ValueError(f"{exp.name} has no task {unknown}; its tasks: {known_tasks}")
+        selected = [a for a in selected if a.label.split(" ", 1)[0] in wanted_tasks]
+    if agents:
+        wanted = [a.strip() for a in agents.split(",")]
+
+        def name(label: str) -> str | None:  # "DrQ CNN RGB 3 frames" of "cheetah-run DrQ CNN RGB 3 frames"
+            task, _, rest = label.partition(" ")
+            return rest if task in known_tasks else None
+
+        selected = [a for a in selected if a.label in wanted or name(a.label) in wanted]
+        if not selected:
+            raise ValueError(f"no agent of {exp.name} among {wanted}")
+    return selected
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,8 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--tasks",
         default=None,
-        help="multi-task experiments (planet-100k): comma-separated tasks to run, e.g. cheetah-run,reacher-easy "
-        "(default: all); --agents then also takes the labels without the task",
+        help="multi-task experiments (planet-100k): comma-separated tasks to run, e.g. "
+        "cheetah-run,reacher-easy (default: all); --agents then also takes the labels without the task",
     )
     parser.add_argument(
         "--reuse", action="append", default=[], help="copy identical finished runs from this folder"
@@ -107,18 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     exp = get_experiment(args.name)
     all_agents = list(exp.agents)
-    tasks = exp.extra.get("tasks", [])
-    if args.tasks:
-        wanted_tasks = [t.strip() for t in args.tasks.split(",")]
-        unknown = sorted(set(wanted_tasks) - set(tasks))
-        if unknown:
-            parser.error(f"{exp.name} has no task {unknown}; its tasks: {tasks}")
-        exp.agents = [a for a in exp.agents if a.label.split(" ", 1)[0] in wanted_tasks]
-    if args.agents:
-        wanted = [a.strip() for a in args.agents.split(",")]
-        exp.agents = [a for a in exp.agents if a.label in wanted or _without_task(a.label, tasks) in wanted]
-        if not exp.agents:
-            parser.error(f"no agent of {exp.name} among {wanted}")
+    try:
+        exp.agents = select_agents(exp, args.tasks, args.agents)
+    except ValueError as error:
+        parser.error(str(error))
     apply_overrides(exp, parse_assignments(args.hp), parse_assignments(args.env_kwargs))
     if args.eval_episodes is not None:
         exp.eval_episodes = args.eval_episodes

@@ -13,9 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from sb3_pointcloud.experiments.configs import AgentConfig, ExperimentConfig, dmc_id
+from sb3_pointcloud.envs.ids import dmc_env_id
 from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, agent_hyperparams
-from sb3_pointcloud.experiments.runner import get_algo, is_done, make_env, run_dir
+from sb3_pointcloud.experiments.runner import get_algo, is_done, run_dir
+from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
+from sb3_pointcloud.registry import make_env
 
 
 def collect_observations(env: Any, n: int, seed: int = 20_000) -> np.ndarray | dict[str, np.ndarray]:
@@ -50,9 +52,9 @@ def load_model(
     agent: AgentConfig, path: str | os.PathLike, zoo_dir: str | os.PathLike = DEFAULT_ZOO_DIR
 ) -> tuple[Any, Any]:
     """The trained model of a finished run and a fresh env of the agent."""
-    from sb3_pointcloud.experiments.runner import register
+    from sb3_pointcloud.registry import register_all
 
-    register()
+    register_all()
     _, settings, _ = agent_hyperparams(agent, Path(zoo_dir))
     env = make_env(agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
     algo: Any = get_algo(agent.algo)
@@ -221,7 +223,7 @@ def run_point_stats(
         "|---|---|---|---|---|---|",
     ]
     for domain, task in exp.extra["tasks"]:
-        stats = point_statistics(dmc_id(domain, task), episodes=episodes, steps=frames - 1, seed=0)
+        stats = point_statistics(dmc_env_id(domain, task), episodes=episodes, steps=frames - 1, seed=0)
         rows[f"{domain}-{task}"] = {k: vars(v) for k, v in stats.items()}
         a, g = stats.get("agent"), stats.get("ground")
 

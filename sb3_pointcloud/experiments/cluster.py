@@ -40,7 +40,6 @@ import submitit
 from submitit.helpers import Checkpointable
 from tqdm.auto import tqdm
 
-from sb3_pointcloud.experiments.configs import ExperimentConfig
 from sb3_pointcloud.experiments.runner import (
     Finished,
     Launcher,
@@ -52,6 +51,7 @@ from sb3_pointcloud.experiments.runner import (
     run_name,
     slug,
 )
+from sb3_pointcloud.experiments.schema import ExperimentConfig
 from sb3_pointcloud.experiments.slurm import ACTIVE_STATES, slurm_executor_class
 
 CLUSTERS = ("slurm", "local")

@@ -13,15 +13,20 @@ such); ``paper_timesteps`` is the paper's budget, given for GPU machines in ``co
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
 from typing import Any
 
-from sb3_pointcloud.envs import CHASE_KWARGS, DMC_FRAME_STACK
+from sb3_pointcloud.envs.ids import (
+    CHASE_KWARGS,
+    DMC_FRAME_STACK,
+    MOVING_REACHER3D_ID,
+    PLANET_TASKS,
+    dmc_env_id,
+    reacher3d_env_id,
+)
 from sb3_pointcloud.experiments.hyperparams import merge_overrides
-from sb3_pointcloud.main import REACHER3D_HYPERPARAMS as MAIN_REACHER3D_HYPERPARAMS
+from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
 PAPER_URL = "https://arxiv.org/abs/2306.06799"
-REACHER3D_ID = "sb3_pointcloud/Reacher3D-v0"
 #: Default Reacher3D budget (agent steps = episodes) of every Reacher3D experiment, so that their runs can be
 #: shared with ``--reuse``; sized for the 2-core CPU machine (``benchmarks/experiment_speed.py``).
 REACHER3D_TIMESTEPS = 3000
@@ -32,134 +37,22 @@ REACHER3D_TIMESTEPS = 3000
 REACHER3D_CPU_OVERRIDES: dict[str, Any] = dict(batch_size=32, policy_kwargs=dict(net_arch=[256, 256]))
 REACHER3D_CPU_ENV_KWARGS: dict[str, Any] = dict(image_size=42)
 
-#: The six PlaNet tasks: (domain, task) -> PlaNet action repeat (paper, Appendix A.1).
+#: The six PlaNet tasks (domain, task) -> PlaNet action repeat, in the order of the experiments (the table is
+#: :data:`sb3_pointcloud.envs.ids.PLANET_TASKS`)
 PLANET_ACTION_REPEAT: dict[tuple[str, str], int] = {
-    ("ball_in_cup", "catch"): 4,
-    ("cartpole", "swingup"): 8,
-    ("cheetah", "run"): 4,
-    ("finger", "spin"): 2,
-    ("reacher", "easy"): 4,
-    ("walker", "walk"): 2,
+    task: repeat for task, (repeat, _) in sorted(PLANET_TASKS.items())
 }
 #: PlaNet benchmark budget in simulator steps (DrQ's curves), i.e. ``500k / action_repeat`` agent steps.
 PLANET_SIM_STEPS = 500_000
 
 
-def dmc_id(domain: str, task: str, obs_mode: str | None = None) -> str:
-    """Gymnasium id of a DMC task, e.g. ``sb3_pointcloud/dmc-cheetah-run-pointcloud-v0`` (mode baked in, so
-    that zoo files can key hyperparameters by env id as RL Zoo does)."""
-    return f"sb3_pointcloud/dmc-{domain}-{task}{f'-{obs_mode}' if obs_mode else ''}-v0"
-
-
-def reacher3d_id(obs_mode: str | None = None) -> str:
-    """Gymnasium id of 3D Reacher, e.g. ``sb3_pointcloud/Reacher3D-rgbd-v0``."""
-    return f"sb3_pointcloud/Reacher3D{f'-{obs_mode}' if obs_mode else ''}-v0"
-
-
-#: Paper, Appendix A.3 (motivating example): used when a zoo file has no entry for the agent.
-#: The one table is the main job's (:data:`sb3_pointcloud.main.REACHER3D_HYPERPARAMS`).
-REACHER3D_HYPERPARAMS: dict[str, Any] = dict(MAIN_REACHER3D_HYPERPARAMS)
-#: Paper, Appendix A.1 (DMC): same SAC/DrQ values, larger buffer, warm-up and batch.
-DMC_HYPERPARAMS: dict[str, Any] = {
-    **REACHER3D_HYPERPARAMS,
-    "buffer_size": 100_000,
-    "learning_starts": 1000,
-    "batch_size": 256,
-}
-#: Paper, Appendix A.2 (ManiSkill).
-MANISKILL_HYPERPARAMS: dict[str, Any] = {
-    **DMC_HYPERPARAMS,
-    "gamma": 0.95,
-    "actor_update_interval": 8,
-    "target_update_interval": 8,
-}
-
-REACHER3D_POINTNET = dict(features_extractor_kwargs=dict(features_dim=128, mlp_dims=[32, 64, 128]))
+# The paper's hyperparameters (Appendix A) live in the zoo files only (sb3_pointcloud/zoo/hyperparams/, the
+# same files as zoo_hyperparams/): every agent below names its file, and the overrides are this CPU's sizes.
 #: SparseConvNet on Reacher3D: 128 points on two spheres of radius 1-2.5 m are ~0.5 m apart, so voxels of
 #: 0.75 m give each voxel neighbours (at the DMC default of 0.05 m every point would be alone).
 REACHER3D_SPARSECONV = dict(
     features_extractor_class="sparseconv", features_extractor_kwargs=dict(features_dim=128, voxel_size=0.75)
 )
-REACHER3D_CNN = dict(features_extractor_kwargs=dict(features_dim=128))
-
-
-@dataclass
-class AgentConfig:
-    """One agent of an experiment.
-
-    :param label: name in plots and tables (also the run folder name).
-    :param algo: ``"drq"`` (:class:`sb3_pointcloud.drq.DrQ`; with ``augmentations: null`` it is the paper's
-        "SAC": DrQ's code path without augmentation) or ``"sac"`` (stock SB3 SAC).
-    :param env_id: Gymnasium id (or ``"module:callable"`` entry point).
-    :param env_kwargs: keyword arguments of ``gym.make``; override the zoo entry's ``env_kwargs``.
-    :param hyperparams_file: zoo hyperparameter file (in ``zoo_hyperparams/`` unless a path).
-    :param hyperparams_key: entry of that file (default: ``env_id``; RL Zoo also falls back to ``default``).
-    :param overrides: hyperparameters applied on top of the zoo entry (``policy_kwargs`` merged key-wise).
-    :param fallback_hyperparams: used when the file or its entry does not exist (the paper's values).
-    :param timesteps: this agent's budget when it differs from the experiment's (e.g. another action repeat).
-    """
-
-    label: str
-    algo: str
-    env_id: str
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    hyperparams_file: str | None = None
-    hyperparams_key: str | None = None
-    overrides: dict[str, Any] = field(default_factory=dict)
-    fallback_hyperparams: dict[str, Any] = field(default_factory=dict)
-    timesteps: int | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        return copy.deepcopy(self.__dict__)
-
-
-@dataclass
-class ExperimentConfig:
-    """An experiment: agents x seeds, or an analysis (``kind``) of trained agents.
-
-    :param name: CLI name.
-    :param description: one line: what the paper shows and what is run.
-    :param agents: trained agents.
-    :param timesteps: default budget per run here (agent steps).
-    :param seeds: default number of seeds.
-    :param kind: ``"train"``, ``"robustness"``, ``"maxpool"``, ``"point-stats"``.
-    :param normalize: ``(low, high)``: plot ``(return - low) / (high - low)``; ``None``: raw return.
-    :param smoothing: moving-average window (episodes) of the learning curves.
-    :param eval_episodes: deterministic evaluation episodes at the end of each run (0: none).
-    :param eval_every: also evaluate every this fraction of the budget (``evaluations.npz`` in the run
-        folder, as SB3's ``EvalCallback`` writes it; 0: only at the end).
-    :param final_window: fraction of the last training episodes averaged as "final return".
-    :param paper_timesteps: the paper's budget (agent steps), for the GPU command.
-    :param gpu_sized: the paper's budget does not fit the CPU machine.
-    :param ylabel: learning-curve y label.
-    :param info_keywords: ``info`` entries the Monitor records at episode end (also averaged in evaluation).
-    :param extra: kind-specific settings.
-    """
-
-    name: str
-    description: str
-    agents: list[AgentConfig] = field(default_factory=list)
-    timesteps: int = 0
-    seeds: int = 3
-    kind: str = "train"
-    normalize: tuple[float, float] | None = None
-    smoothing: int = 10
-    eval_episodes: int = 0
-    eval_every: float = 0.0
-    final_window: float = 0.1
-    paper_timesteps: int | None = None
-    gpu_sized: bool = False
-    ylabel: str = "episode return"
-    info_keywords: tuple[str, ...] = ()
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def command(self) -> str:
-        """One-line command at the paper's budget (or this default if the paper gives none)."""
-        steps = self.paper_timesteps or self.timesteps
-        budget = f" --timesteps {steps}" if steps else ""
-        module = "python -m sb3_pointcloud.experiments"
-        return f"{module} {self.name} --seeds {self.seeds}{budget} --out runs/{self.name}"
 
 
 # ------------------------------------------------------------------------------------------- Reacher3D
@@ -178,18 +71,15 @@ def reacher3d_agent(
 ) -> AgentConfig:
     """A Reacher3D agent: DrQ (the zoo file's augmentations: the 3D random shift, or DrQ's image shift) or
     "SAC" (the same without augmentation), from ``drq_pc.yml`` (clouds) or ``drq.yml`` (images)."""
-    policy = "PointCloudPolicy" if obs_mode == "pointcloud" else "CnnPolicy"
-    policy_kwargs = REACHER3D_POINTNET if obs_mode == "pointcloud" else REACHER3D_CNN
     return AgentConfig(
         label=label,
         algo="drq",
-        env_id=reacher3d_id(obs_mode),
+        env_id=reacher3d_env_id(obs_mode),
         env_kwargs={**REACHER3D_CPU_ENV_KWARGS, **env_kwargs},
         hyperparams_file=zoo_file(obs_mode),
         overrides=merge_overrides(
             merge_overrides(REACHER3D_CPU_OVERRIDES, augmentation_override(augment)), overrides or {}
         ),
-        fallback_hyperparams={**REACHER3D_HYPERPARAMS, "policy": policy, "policy_kwargs": policy_kwargs},
     )
 
 
@@ -231,9 +121,6 @@ MORE_AUGMENTATION_AGENTS = [
 
 
 # ---------------------------------------------------------------------------------------------- temporal
-MOVING_REACHER3D_ID = "sb3_pointcloud/MovingReacher3D-v0"
-
-
 def frames_label(k: int) -> str:
     """``"1 frame"``, ``"2 frames"``...: the frame count in agent labels."""
     return f"{k} frame{'s' if k > 1 else ''}"
@@ -255,7 +142,7 @@ def _temporal_agents() -> list[AgentConfig]:
     agents = []
     for k in TEMPORAL_FRAMES[:2]:
         agent = reacher3d_agent(f"DrQ RGB-D CNN {frames_label(k)}", "rgbd", augment=True)
-        agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id("rgbd")
+        agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_env_id("rgbd")
         agent.env_kwargs = {**agent.env_kwargs, "frame_stack": k}
         agents.append(agent)
     for name, encoder in TEMPORAL_ENCODERS.items():
@@ -263,7 +150,7 @@ def _temporal_agents() -> list[AgentConfig]:
         for k in TEMPORAL_FRAMES:
             label = f"DrQ {name} {frames_label(k)}"
             agent = reacher3d_agent(label, "pointcloud", augment=True, overrides=overrides, frame_stack=k)
-            agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id()
+            agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_env_id()
             agents.append(agent)
     agents.append(DRQ_POINTNET)  # one-hot PointNet on Reacher3D, the agent of the reacher3d experiment
     for name, encoder in list(TEMPORAL_ENCODERS.items())[1:]:
@@ -288,7 +175,7 @@ def _chase_agents() -> list[AgentConfig]:
         agent = reacher3d_agent(
             f"DrQ RGB-D CNN {frames_label(k)}", "rgbd", augment=True, overrides=CHASE_OVERRIDES, frame_stack=k
         )
-        agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id("rgbd")
+        agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_env_id("rgbd")
         agent.env_kwargs = {**agent.env_kwargs, **CHASE_KWARGS}
         agents.append(agent)
     for name, encoder in TEMPORAL_ENCODERS.items():
@@ -299,7 +186,7 @@ def _chase_agents() -> list[AgentConfig]:
             agent = reacher3d_agent(
                 label, "pointcloud", augment=True, overrides=overrides, frame_stack=k, **CHASE_ENV_KWARGS
             )
-            agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_id()
+            agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_env_id()
             agents.append(agent)
     return agents
 
@@ -314,15 +201,13 @@ def dmc_agent(
 ) -> AgentConfig:
     """A PlaNet-benchmark agent with the paper's DMC hyperparameters (PointNet [64,128,256] -> 50), stacking
     ``frame_stack`` frames (default: the paper's 3)."""
-    policy = "PointCloudPolicy" if obs_mode == "pointcloud" else "CnnPolicy"
     return AgentConfig(
         label=label,
         algo="drq",
-        env_id=dmc_id(domain, task, obs_mode),
+        env_id=dmc_env_id(domain, task, obs_mode),
         env_kwargs={"frame_stack": DMC_FRAME_STACK, **env_kwargs},
         hyperparams_file=zoo_file(obs_mode),
         overrides=augmentation_override(augment),
-        fallback_hyperparams={**DMC_HYPERPARAMS, "policy": policy},
     )
 
 
@@ -468,6 +353,12 @@ PLANET100K_CPU_OVERRIDES: dict[str, Any] = dict(
 )
 
 
+#: The paper code's DMC preset (``dmc-paper-code`` in drq_pc.yml: gamma 0.95, the x / height shift of
+#: +-0.04 m, PointNet without its first LayerNorm) beside the text's values, on one task, same CPU sizes
+PLANET100K_PRESET_TASK = ("cartpole", "swingup")
+PLANET100K_PRESET_AGENT = "DrQ PointNet one-hot paper code"
+
+
 def planet100k_budget(domain: str, task: str) -> int:
     """Agent steps of a PlaNet-100k run: ``100k / action repeat`` (cartpole-swingup 12.5k, ...)."""
     return PLANET100K_SIM_STEPS // PLANET_ACTION_REPEAT[(domain, task)]
@@ -495,6 +386,13 @@ def _planet100k_agents() -> list[AgentConfig]:
             agent.overrides = merge_overrides(agent.overrides, {**sizes, "buffer_size": budget})
             agent.timesteps = budget
             agents.append(agent)
+            if (domain, task) == PLANET100K_PRESET_TASK and encoder == "pointnet":
+                preset = copy.deepcopy(agent)
+                preset.label = (
+                    f"{task_label(domain, task)} {PLANET100K_PRESET_AGENT} {frames_label(DMC_FRAME_STACK)}"
+                )
+                preset.hyperparams_key = "dmc-paper-code"
+                agents.append(preset)
     return agents
 
 
@@ -513,15 +411,6 @@ def maniskill_agent(label: str, task: str, augment: bool) -> AgentConfig:
         env_id=f"sb3_pointcloud/ManiSkill-{task}-pointcloud-v0",
         hyperparams_file="maniskill_drq_pc.yml",
         overrides=augmentation_override(augment),
-        fallback_hyperparams={
-            **MANISKILL_HYPERPARAMS,
-            "policy": "PointCloudPolicy",
-            "policy_kwargs": dict(
-                features_extractor_kwargs=dict(
-                    features_dim=128, visual_extractor_kwargs=dict(mlp_dims=[128, 128, 256])
-                )
-            ),
-        },
     )
 
 
@@ -533,7 +422,7 @@ def _experiments() -> dict[str, ExperimentConfig]:
         smoothing=50,
         info_keywords=("distance", "is_success"),
     )
-    reference = dict(reference_env=reacher3d_id("state"))
+    reference = dict(reference_env=reacher3d_env_id("state"))
     exps = [
         ExperimentConfig(
             name="reacher3d",

@@ -12,7 +12,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_pointcloud.envs import DMC_FRAME_STACK
+from sb3_pointcloud.envs.ids import DMC_FRAME_STACK
 
 
 def make_dmc_split(

@@ -18,10 +18,12 @@ import yaml
 from torch import nn
 
 if TYPE_CHECKING:
-    from sb3_pointcloud.experiments.configs import AgentConfig
+    from sb3_pointcloud.experiments.schema import AgentConfig
 
-#: ``zoo_hyperparams/`` at the repository root.
-DEFAULT_ZOO_DIR = Path(__file__).resolve().parents[2] / "zoo_hyperparams"
+#: The zoo files shipped with the package (package data, as RL Zoo ships its ``hyperparams/``): the same files
+#: as ``zoo_hyperparams/`` at the repository root (``tests/test_package.py`` checks they are identical), so an
+#: installed wheel reads the same hyperparameters as a checkout.
+DEFAULT_ZOO_DIR = Path(__file__).resolve().parents[1] / "zoo" / "hyperparams"
 
 
 def find_entry(
@@ -32,22 +34,29 @@ def find_entry(
     Looks up ``hyperparams_key``, then ``env_id`` if no key was given, then ``default`` (as RL Zoo does)."""
     if agent.hyperparams_file is None:
         return None, "no zoo file"
-    path = Path(agent.hyperparams_file)
+    return zoo_entry(agent.hyperparams_file, agent.hyperparams_key or agent.env_id, zoo_dir)
+
+
+def zoo_entry(
+    file: str | Path, key: str, zoo_dir: str | Path = DEFAULT_ZOO_DIR
+) -> tuple[dict[str, Any] | None, str]:
+    """The raw entry ``key`` (else ``default``, as RL Zoo does) of a zoo file (a path, or a name in
+    ``zoo_dir``) and where it came from; ``None`` and the reason if the file or entry is missing."""
+    path = Path(file)
     if not path.is_absolute() and not path.exists():
         path = Path(zoo_dir) / path
     if not path.exists():
         return None, f"{path} not found"
     with open(path) as f:
         data = yaml.safe_load(f) or {}
-    keys = [agent.hyperparams_key] if agent.hyperparams_key else [agent.env_id]
-    for key in [*keys, "default"]:
-        if key in data:
-            return copy.deepcopy(data[key]), f"{path}:{key}"
-    return None, f"no entry {keys[0]!r} in {path}"
+    for candidate in (key, "default"):
+        if candidate in data:
+            return copy.deepcopy(data[candidate]), f"{path}:{candidate}"
+    return None, f"no entry {key!r} in {path}"
 
 
-def _eval(value: Any) -> Any:
-    # RL Zoo evaluates policy_kwargs strings with torch and nn in scope
+def zoo_eval(value: Any) -> Any:
+    """A zoo value as RL Zoo reads it: strings (``policy_kwargs``) evaluated with torch and nn in scope."""
     return eval(value, {"dict": dict, "nn": nn, "th": th, "torch": th}) if isinstance(value, str) else value
 
 
@@ -58,7 +67,7 @@ def merge_overrides(hyperparams: dict[str, Any], overrides: dict[str, Any]) -> d
     out = copy.deepcopy(hyperparams)
     for key, value in overrides.items():
         if key == "policy_kwargs" and isinstance(value, dict):
-            pk = dict(_eval(out.get("policy_kwargs")) or {})
+            pk = dict(zoo_eval(out.get("policy_kwargs")) or {})
             new_class = value.get("features_extractor_class", pk.get("features_extractor_class"))
             replace = new_class != pk.get("features_extractor_class")
             for k, v in value.items():
@@ -94,7 +103,7 @@ def preprocess(hyperparams: dict[str, Any]) -> tuple[dict[str, Any], dict[str, A
     hp.pop("callback", None)
     for key in ("policy_kwargs", "replay_buffer_class", "replay_buffer_kwargs"):
         if key in hp:
-            hp[key] = _eval(hp[key])
+            hp[key] = zoo_eval(hp[key])
     if isinstance(hp.get("learning_rate"), str):
         hp["learning_rate"] = SimpleLinearSchedule(float(hp["learning_rate"].split("_")[1]))
     if isinstance(hp.get("train_freq"), list):

@@ -35,8 +35,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_pointcloud.experiments.configs import AgentConfig, ExperimentConfig
 from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, agent_hyperparams
+from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
+from sb3_pointcloud.registry import make_env
 
 DONE = "done.json"
 MONITOR = "train.monitor.csv"
@@ -65,24 +66,6 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)  # atomic: a marker is either absent or complete
 
 
-def register() -> None:
-    """Register our env ids and the ``PointCloudPolicy`` alias (safe to call repeatedly)."""
-    import sb3_pointcloud  # noqa: F401
-
-    try:
-        from sb3_pointcloud.envs import register_envs
-
-        register_envs()
-    except ImportError:  # pragma: no cover - envs not available
-        pass
-    try:
-        from sb3_pointcloud.policy_aliases import register_policy_aliases
-
-        register_policy_aliases()
-    except ImportError:  # pragma: no cover
-        pass
-
-
 def get_algo(name: str) -> type:
     """Algorithm class by zoo name: ``"drq"`` / ``"drq_pc"`` (DrQ), ``"sac"`` or any RL Zoo algorithm."""
     if name.lower() in ("drq", "drq_pc"):
@@ -92,28 +75,6 @@ def get_algo(name: str) -> type:
     from rl_zoo3.utils import ALGOS
 
     return ALGOS[name.lower()]
-
-
-def _entry_point(env_id: str) -> Callable[..., gym.Env] | None:
-    """The callable of a ``"module:function"`` env id, or ``None`` for a Gymnasium id."""
-    if ":" not in env_id:
-        return None
-    module, _, name = env_id.partition(":")
-    try:
-        fn = getattr(importlib.import_module(module), name, None)
-    except ImportError:
-        return None
-    return fn if callable(fn) else None
-
-
-def make_env(
-    env_id: str, env_kwargs: dict[str, Any] | None = None, wrapper: Callable | None = None
-) -> gym.Env:
-    """``gym.make(env_id, **env_kwargs)`` (or a ``"module:function"`` factory), then the zoo wrapper."""
-    register()
-    factory = _entry_point(env_id)
-    env = factory(**(env_kwargs or {})) if factory is not None else gym.make(env_id, **(env_kwargs or {}))
-    return wrapper(env) if wrapper is not None else env
 
 
 #: First seed of the evaluation episodes (training episodes use the run's seed)
@@ -233,7 +194,7 @@ def execute(spec: RunSpec) -> dict[str, Any]:
     )
     policy = hp.pop("policy", "MlpPolicy")
     model = get_algo(spec.agent.algo)(policy, env, seed=spec.seed, device=spec.device, verbose=0, **hp)
-    callback, eval_env = None, None
+    callback, eval_env = None, None  # type: tuple[Any, gym.Env | None]
     if spec.eval_every > 0 and spec.eval_episodes > 0:
         from stable_baselines3.common.callbacks import EvalCallback
 
@@ -263,13 +224,15 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         hyperparams_source=source,
     )
     if spec.eval_episodes > 0:
-        eval_env = eval_env or make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
         last = periodic_evaluations(path)
         if last is not None and last["timesteps"][-1] == spec.timesteps and not spec.info_keywords:
             # the last periodic evaluation was at the end of training: the same deterministic policy
             result.update(eval_return=float(last["mean"][-1]), eval_return_std=float(last["std"][-1]))
         else:
-            result.update(evaluate(model, eval_env, spec.eval_episodes, info_keywords=spec.info_keywords))
+            env_ = eval_env or make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
+            result.update(evaluate(model, env_, spec.eval_episodes, info_keywords=spec.info_keywords))
+            env_.close()
+    if eval_env is not None:
         eval_env.close()
     _write_json(path / DONE, result)
     return result
@@ -277,7 +240,7 @@ def execute(spec: RunSpec) -> dict[str, Any]:
 
 def periodic_evaluations(path: str | os.PathLike) -> dict[str, np.ndarray] | None:
     """The evaluations during training of a run (``evaluations.npz`` of SB3's ``EvalCallback``): agent
-    ``timesteps`` and the ``mean`` / ``std`` of the episode returns at each, or ``None`` if there were none."""
+    ``timesteps`` and the ``mean`` / ``std`` of the episode returns at each (``None``: there were none)."""
     file = Path(path) / "evaluations.npz"
     if not file.exists():
         return None

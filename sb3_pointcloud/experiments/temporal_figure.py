@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from sb3_pointcloud.experiments.configs import EXPERIMENTS, AgentConfig, frames_label
+from sb3_pointcloud.experiments.configs import EXPERIMENTS, frames_label
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
+from sb3_pointcloud.experiments.schema import AgentConfig
 
 ENCODER_NAMES = {
     "cnn": "RGB-D CNN (channel stacking)",

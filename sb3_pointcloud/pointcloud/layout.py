@@ -19,6 +19,9 @@ from gymnasium import spaces
 
 XYZ = ("x", "y", "z")
 RGB = ("r", "g", "b")
+#: The entries of a Dict observation: the cloud and the proprioceptive state (every other entry is state)
+POINTS_KEY = "points"
+STATE_KEY = "state"
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Visualisation of point-cloud observations: per-step images and GIFs (``python -m sb3_pointcloud.viz``).
 
 :mod:`~sb3_pointcloud.viz.render` and :mod:`~sb3_pointcloud.viz.view` need matplotlib (the ``extra``
-dependencies); they are imported on first use, so :mod:`~sb3_pointcloud.viz.colors` stays light.
+dependencies); they are imported on first use, so :mod:`~sb3_pointcloud.pointcloud.colors` stays light.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from sb3_pointcloud.viz.colors import GROUP_COLORS
+from sb3_pointcloud.pointcloud.colors import GROUP_COLORS
 
 _LAZY = {
     "PointCloudFigure": "render",

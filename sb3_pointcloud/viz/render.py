@@ -6,7 +6,7 @@ seen from two viewpoints. Clouds are drawn as 2D scatter plots of an orthographi
 back to front (depth sorting), which is much faster than ``mplot3d`` and looks the same for points.
 The figure is built once and its artists are updated in place, so a step costs one Agg draw.
 
-Point colours (``color=``, see :mod:`sb3_pointcloud.viz.colors`):
+Point colours (``color=``, see :mod:`sb3_pointcloud.pointcloud.colors`):
 
 - ``"rgb"``: the points' own colours (``r g b`` channels; height if the cloud has none).
 - ``"group"``: one fixed colour per group (ground grey ``(0.6, 0.6, 0.6)``, agent orange, object blue,
@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from sb3_pointcloud.pointcloud.camera import CameraFrame
-from sb3_pointcloud.viz.colors import (
+from sb3_pointcloud.pointcloud.colors import (
     GROUP_COLORS,
     UNKNOWN_GROUP,
     frame_colors,

@@ -29,9 +29,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_pointcloud.common.wrappers.pointcloud import POINTS_KEY, PointCloudObservation
+from sb3_pointcloud.common.wrappers.pointcloud import PointCloudObservation
 from sb3_pointcloud.pointcloud.camera import CameraFrame
-from sb3_pointcloud.pointcloud.layout import PointCloudLayout, get_layout
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY, PointCloudLayout, get_layout
 from sb3_pointcloud.pointcloud.processing import (
     DistanceClip,
     GroundSplit,
@@ -39,6 +39,7 @@ from sb3_pointcloud.pointcloud.processing import (
     PointCloud,
     PointCloudProcessor,
 )
+from sb3_pointcloud.registry import make_env, register_all
 from sb3_pointcloud.viz.render import (
     COLOR_MODES,
     DEFAULT_VIEWS,
@@ -216,24 +217,9 @@ class EpisodeViewer:
         return self.figure.to_array()
 
 
-def make_env(env_id: str, env_kwargs: dict | None = None) -> gym.Env:
-    """``gym.make(env_id, **env_kwargs)`` after registering this package's envs."""
-    try:
-        import sb3_pointcloud.envs as envs
-
-        register = getattr(envs, "register_envs", None)
-        if register is not None:
-            register()
-    except ImportError:  # optional dependencies of the envs (mujoco, dm_control) missing
-        pass
-    return gym.make(env_id, **(env_kwargs or {}))
-
-
 def load_model(path: str, algo: str, env: gym.Env | None = None):
     """Load a saved ``DrQ`` (``algo="drq"``) or ``SAC`` (``"sac"``) model."""
-    from sb3_pointcloud.policy_aliases import register_policy_aliases
-
-    register_policy_aliases()  # "PointCloudPolicy" on SAC / DrQ
+    register_all()  # "PointCloudPolicy" on SAC / DrQ
 
     if algo == "drq":
         from sb3_pointcloud.drq import DrQ

@@ -79,7 +79,7 @@ def convert_drq_pc_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
 
 def _visual_space(observation_space: spaces.Space) -> spaces.Space:
     if isinstance(observation_space, spaces.Dict):
-        from sb3_pointcloud.common.torch_layers import visual_key
+        from sb3_pointcloud.common.preprocessing import visual_key
 
         return observation_space[visual_key(observation_space)]
     return observation_space

@@ -42,12 +42,9 @@ _PATCHED = "_sb3_pointcloud_patched"
 
 def _algos() -> dict[str, type]:
     from sb3_pointcloud.drq import DrQ
-    from sb3_pointcloud.envs import register_envs
-    from sb3_pointcloud.policy_aliases import register_policy_aliases
+    from sb3_pointcloud.registry import register_all
 
-    # Both idempotent (``import sb3_pointcloud`` does them too)
-    register_envs()
-    register_policy_aliases()
+    register_all()  # idempotent (``import sb3_pointcloud`` does it too)
 
     return {name: DrQ for name in ALGO_NAMES}
 

@@ -20,12 +20,9 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_pointcloud.pointcloud.camera import CameraFrame
-from sb3_pointcloud.pointcloud.layout import PointCloudBox, get_layout
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY, STATE_KEY, PointCloudBox, get_layout
 from sb3_pointcloud.pointcloud.processing import PointCloudProcessor, ProcessedCloud
 from sb3_pointcloud.pointcloud.stacking import FrameStacker, stack_frames
-
-POINTS_KEY = "points"
-STATE_KEY = "state"
 
 
 @runtime_checkable

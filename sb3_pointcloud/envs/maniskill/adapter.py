@@ -18,7 +18,6 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_pointcloud.common.wrappers.pointcloud import POINTS_KEY, STATE_KEY
 from sb3_pointcloud.envs.maniskill.assets import check_assets
 from sb3_pointcloud.envs.maniskill.processing import (
     CHANNEL_GROUPS,
@@ -38,7 +37,7 @@ from sb3_pointcloud.envs.maniskill.vulkan import (
     is_vulkan_error,
     vulkan_error_message,
 )
-from sb3_pointcloud.pointcloud.layout import PointCloudBox
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY, STATE_KEY, PointCloudBox
 from sb3_pointcloud.pointcloud.processing import DropGroups, GroupSampler
 
 FRAMES = ("world", "base")

@@ -16,7 +16,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_pointcloud.common.wrappers.pointcloud import POINTS_KEY, STATE_KEY
 from sb3_pointcloud.envs.maniskill.adapter import make_maniskill_env, resolve_targets, to_numpy
 from sb3_pointcloud.envs.maniskill.processing import (
     flatten_state,
@@ -27,7 +26,7 @@ from sb3_pointcloud.envs.maniskill.processing import (
     to_base_frame,
 )
 from sb3_pointcloud.envs.maniskill.tasks import ManiSkillTask, get_task
-from sb3_pointcloud.pointcloud.layout import PointCloudBox
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY, STATE_KEY, PointCloudBox
 
 
 class ManiSkillPointCloudVecEnv(VecEnv):

@@ -1,0 +1,107 @@
+"""The PlaNet-100k experiment: its agents, envs and shared CPU sizes, task selection, periodic evaluation,
+and its table and figure from a tiny-budget run of each agent kind."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sb3_pointcloud.envs.ids import PLANET_TASKS
+from sb3_pointcloud.experiments.__main__ import main, select_agents
+from sb3_pointcloud.experiments.configs import EXPERIMENTS, PLANET100K_AGENTS, planet100k_budget, task_label
+from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
+from sb3_pointcloud.experiments.planet_figure import DRQ_PIXEL_100K, collect, goals, plot, table
+from sb3_pointcloud.experiments.runner import periodic_evaluations, run_dir
+from sb3_pointcloud.registry import make_env
+
+EXP = EXPERIMENTS["planet-100k"]
+
+
+def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
+    budgets = {"cartpole-swingup": 12_500, "reacher-easy": 25_000, "cheetah-run": 25_000}
+    budgets |= {"ball_in_cup-catch": 25_000, "finger-spin": 50_000, "walker-walk": 50_000}
+    assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
+    assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
+    assert len(EXP.agents) == 3 * 6 + 1 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    for agent in EXP.agents:
+        task = agent.label.split(" ")[0]
+        hp, settings, source = agent_hyperparams(agent)
+        assert agent.timesteps == budgets[task] and hp["buffer_size"] == budgets[task]
+        assert settings["env_kwargs"]["frame_stack"] == 3 and agent.label.endswith("3 frames")
+        # the same CPU sizes for heads, batch and K / M; the encoder by agent
+        assert (hp["batch_size"], hp["K"], hp["M"], hp["policy_kwargs"]["net_arch"]) == (32, 1, 1, [256, 256])
+        encoder = hp["policy_kwargs"]["features_extractor_class"]
+        if "CNN" in agent.label:
+            assert encoder == "cnn" and "drq.yml" in source and settings["env_kwargs"]["obs_mode"] == "rgb"
+        else:
+            assert encoder == ("pointnet_late" if "late fusion" in agent.label else "pointnet")
+            assert hp["policy_kwargs"]["features_extractor_kwargs"]["mlp_dims"] == [32, 64, 128]
+
+
+def test_the_paper_code_preset_differs_from_the_text_where_the_released_configs_do():
+    agents = {a.label: a for a in EXP.agents}
+    text = agent_hyperparams(agents["cartpole-swingup DrQ PointNet one-hot 3 frames"])[0]
+    code, _, source = agent_hyperparams(agents["cartpole-swingup DrQ PointNet one-hot paper code 3 frames"])
+    assert source.endswith("drq_pc.yml:dmc-paper-code")
+    assert (text["gamma"], code["gamma"]) == (0.99, 0.95)
+    assert code["augmentations"] == {"shift": {"c": [0.04, 0.0, 0.04]}} and text["augmentations"] == "shift"
+    assert code["policy_kwargs"]["features_extractor_kwargs"]["ignore_first_ln"] is True
+    assert "ignore_first_ln" not in text["policy_kwargs"]["features_extractor_kwargs"]
+    same = ("batch_size", "K", "M", "learning_starts", "buffer_size", "tau", "encoder_tau", "ent_coef")
+    assert all(text[k] == code[k] for k in same)
+
+
+def test_every_agent_env_builds():
+    seen = set()
+    for agent in EXP.agents:
+        _, settings, _ = agent_hyperparams(agent)
+        key = (agent.env_id, settings["env_kwargs"]["obs_mode"])
+        if key in seen:
+            continue
+        seen.add(key)
+        env = make_env(agent.env_id, settings["env_kwargs"])
+        obs, _ = env.reset(seed=0)
+        assert env.observation_space.contains(obs)
+        if settings["env_kwargs"]["obs_mode"] == "pointcloud":
+            assert env.observation_space.layout.frame_stack == 3
+        else:
+            assert env.observation_space.shape == (84, 84, 9)
+        env.close()
+    assert len(seen) == 12
+
+
+def test_tasks_and_agents_are_selected_by_name():
+    picked = select_agents(EXP, "cheetah-run,reacher-easy", "DrQ CNN RGB 3 frames")
+    assert [a.label for a in picked] == [
+        "cheetah-run DrQ CNN RGB 3 frames",
+        "reacher-easy DrQ CNN RGB 3 frames",
+    ]
+    assert len(select_agents(EXP, "cartpole-swingup", None)) == 3
+    with pytest.raises(ValueError, match="no task"):
+        select_agents(EXP, "cheetah-walk", None)
+
+
+@pytest.mark.slow
+def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(tmp_path, capsys):
+    out = tmp_path / "planet"
+    args = ["planet-100k", "--tasks", "cartpole-swingup", "--seeds", "1", "--timesteps", "130", "--jobs", "1"]
+    args += ["--hp", "learning_starts=64", "--eval-episodes", "1", "--out", str(out)]
+    assert main(args) == 0
+    results = collect(out)
+    assert sorted(results["cartpole-swingup"]) == sorted(f"{a} 3 frames" for a in PLANET100K_AGENTS)
+    for agent in select_agents(EXP, "cartpole-swingup", None):
+        evaluations = periodic_evaluations(run_dir(out, agent, 0))
+        assert evaluations is not None
+        assert list(evaluations["timesteps"]) == [13 * i for i in range(1, 11)]  # every 10% of 130 steps
+        done = json.loads((run_dir(out, agent, 0) / "done.json").read_text())
+        assert done["eval_return"] == pytest.approx(evaluations["mean"][-1])  # the last one, not a rerun
+    random = {"cartpole-swingup": 20.0}
+    text = table(results, random)
+    assert "| cartpole-swingup |" in text and "759 ± 92" in text and "(1)" in text
+    assert any("random" in line for line in goals(results, random))
+    figure = plot(results, random, tmp_path / "curves.png")
+    assert figure.stat().st_size > 10_000
+    assert (out / "summary.md").exists()
+    assert np.isfinite([r["eval_return"] for r in results["cartpole-swingup"]["DrQ CNN RGB 3 frames"]]).all()

@@ -1,0 +1,200 @@
+"""The package's structure: no import circles, the zoo files shipped as package data, and a wheel that works
+installed outside the repository."""
+
+from __future__ import annotations
+
+import ast
+import filecmp
+import json
+import os
+import subprocess
+import sys
+import sysconfig
+import venv
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "sb3_pointcloud"
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Every module of the package -> the package's modules it imports, at module level or inside functions
+    (``from a.b import c`` imports ``a.b.c`` if that is a module, else ``a.b``; relative imports resolved)."""
+    paths = {module_name(p): p for p in PACKAGE.rglob("*.py")}
+    graph: dict[str, set[str]] = {name: set() for name in paths}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                graph[name] |= {a.name for a in node.names if a.name in paths}
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                for alias in node.names:
+                    sub = f"{target}.{alias.name}"
+                    if sub in paths:
+                        graph[name].add(sub)
+                    elif target in paths:
+                        graph[name].add(target)
+        graph[name].discard(name)
+    return graph
+
+
+def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_the_cycle_finder_finds_circles():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
+    assert find_cycles(graph) == [["a", "b", "c"]]
+    assert find_cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circles_among_the_package_modules():
+    graph = import_graph()
+    assert "sb3_pointcloud.common.extractors" in graph["sb3_pointcloud.common.policies"]
+    # function-level imports count too
+    assert "sb3_pointcloud.envs.gym_mujoco" in graph["sb3_pointcloud.envs"]
+    assert find_cycles(graph) == []
+
+
+def test_the_extractor_registry_is_one_literal_filled_by_no_import():
+    """Every extractor name is in ``EXTRACTORS`` as soon as it is imported, temporal ones included."""
+    code = (
+        "from sb3_pointcloud.common.extractors import EXTRACTORS; "
+        "import sb3_pointcloud.common.temporal; "
+        "print(','.join(sorted(EXTRACTORS)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "cnn,pointnet,pointnet_late,pointnet_motion,sparseconv"
+    source = (PACKAGE / "common" / "temporal.py").read_text()
+    assert "EXTRACTORS" not in source
+
+
+def test_the_shipped_zoo_files_are_the_repository_ones():
+    """The package reads its own copy (package data); it must equal ``zoo_hyperparams/`` file by file."""
+    from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR
+
+    shipped = sorted(p.name for p in DEFAULT_ZOO_DIR.glob("*.yml"))
+    top_level = sorted(p.name for p in (ROOT / "zoo_hyperparams").glob("*.yml"))
+    assert shipped == top_level and "drq_pc.yml" in shipped
+    different = [
+        name
+        for name in shipped
+        if not filecmp.cmp(DEFAULT_ZOO_DIR / name, ROOT / "zoo_hyperparams" / name, False)
+    ]
+    assert not different, f"copy zoo_hyperparams/{different} to {DEFAULT_ZOO_DIR}"
+
+
+def test_no_python_copy_of_the_paper_hyperparameters():
+    """The paper's values live in the YAML only: no agent of any experiment carries a fallback table."""
+    from sb3_pointcloud.experiments.configs import EXPERIMENTS
+
+    assert all(not a.fallback_hyperparams for e in EXPERIMENTS.values() for a in e.agents)
+    assert all(a.hyperparams_file for e in EXPERIMENTS.values() for a in e.agents)
+
+
+def _test_env_site_packages() -> str:
+    return sysconfig.get_paths()["purelib"]
+
+
+@pytest.mark.slow
+def test_the_wheel_works_installed_outside_the_repository(tmp_path):
+    """Build the wheel, install it into a fresh virtual environment (its dependencies: the test
+    environment's packages, without the editable checkout), and from a folder outside the repository run
+    ``sb3-pointcloud experiments list`` and one tiny experiment, which must read the shipped YAML."""
+    dist = tmp_path / "dist"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", dist, ROOT],
+        check=True,
+        cwd=tmp_path,
+    )
+    wheel = next(dist.glob("sb3_pointcloud-*.whl"))
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, with_pip=False)
+    python = env_dir / "bin" / "python"
+    site = Path(
+        subprocess.run(
+            [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
+    # The test environment's packages after the venv's own (a plain path: its .pth files, among them the
+    # editable checkout's finder, are not run)
+    (site / "test_env_packages.pth").write_text(_test_env_site_packages() + "\n")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "-q", wheel], check=True
+    )
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env.update(MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), OMP_NUM_THREADS="1")
+    where = subprocess.run(
+        [python, "-c", "import sb3_pointcloud; print(sb3_pointcloud.__file__)"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    assert Path(where).is_relative_to(site), where  # the installed wheel, not the checkout
+    listing = subprocess.run(
+        [env_dir / "bin" / "sb3-pointcloud", "experiments", "list"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "planet-100k" in listing.stdout and "reacher3d" in listing.stdout
+    tiny = [
+        *("experiments", "reacher3d", "--agents", "DrQ PointNet", "--seeds", "1", "--timesteps", "24"),
+        *("--eval-episodes", "2", "--hp", "learning_starts=8", "batch_size=4", "--out", "runs/tiny"),
+    ]
+    subprocess.run([env_dir / "bin" / "sb3-pointcloud", *tiny], cwd=work, env=env, check=True)
+    done = json.loads((work / "runs" / "tiny" / "drq-pointnet" / "seed_0" / "done.json").read_text())
+    shipped = site / "sb3_pointcloud" / "zoo" / "hyperparams" / "drq_pc.yml"
+    assert done["hyperparams_source"] == f"{shipped}:sb3_pointcloud/Reacher3D-pointcloud-v0"
