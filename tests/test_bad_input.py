@@ -70,17 +70,18 @@ def dict_observations(draw) -> dict[str, np.ndarray]:
     return obs
 
 
-def is_valid(obs, space: spaces.Space) -> bool:
-    """Whether ``obs`` is one finite observation of ``space`` (up to a batch of 1 and castable dtype)."""
+def acceptable(obs, space: spaces.Space, bools: bool = True) -> bool:
+    """Whether ``obs`` is one finite observation of ``space`` (up to a batch of 1), in a dtype that casts
+    to float (bools too, unless ``bools=False``)."""
     if isinstance(space, spaces.Dict):
         return (
             isinstance(obs, dict)
             and set(obs) == set(space.spaces)
-            and all(is_valid(obs[k], s) for k, s in space.spaces.items())
+            and all(acceptable(obs[k], s, bools) for k, s in space.spaces.items())
         )
     array = np.asarray(obs)
-    shape_ok = array.shape in (space.shape, (1, *space.shape))
-    return shape_ok and array.dtype != np.bool_ and bool(np.isfinite(array.astype(np.float64)).all())
+    shape_ok = array.shape in (space.shape, (1, *space.shape)) and (bools or array.dtype != np.bool_)
+    return shape_ok and bool(np.isfinite(array.astype(np.float64)).all())
 
 
 @pytest.fixture(scope="module")
@@ -113,24 +114,10 @@ def check_predict(model, obs, space: spaces.Space) -> None:
     try:
         action, _ = model.predict(obs, deterministic=True)
     except ValueError:
-        assert not is_valid(obs, space)
+        assert not acceptable(obs, space, bools=False)
         return
     assert np.isfinite(action).all() and action.shape[-1] == ACTIONS.shape[0]
-    assert is_valid(obs, space) or _castable(obs, space)
-
-
-def _castable(obs, space: spaces.Space) -> bool:
-    """A finite observation of the right shape in a dtype that casts (bool, ints) is a fine input too."""
-    if isinstance(space, spaces.Dict):
-        return (
-            isinstance(obs, dict)
-            and set(obs) == set(space.spaces)
-            and all(_castable(obs[k], s) for k, s in space.spaces.items())
-        )
-    array = np.asarray(obs)
-    return array.shape in (space.shape, (1, *space.shape)) and bool(
-        np.isfinite(array.astype(np.float64)).all()
-    )
+    assert acceptable(obs, space)
 
 
 def buffer_state(buffer: PointCloudReplayBuffer) -> dict:
@@ -182,10 +169,10 @@ def test_the_replay_buffer_stores_good_transitions_and_rejects_bad_ones_untouche
                 [{}],
             )
         except ValueError:
-            assert not _castable(obs, space)
+            assert not acceptable(obs, space)
             assert same_state(before, buffer_state(buffer)), "a rejected add changed the buffer"
             return
-        assert _castable(obs, space)
+        assert acceptable(obs, space)
         sample = buffer.sample(8)
         observations = sample.observations
         values = observations.values() if isinstance(observations, dict) else [observations]

@@ -106,6 +106,16 @@ def test_motion_features_are_the_displacement_to_the_previous_frame():
     th.testing.assert_close(nearest_displacements(shifted), motion, atol=1e-5, rtol=0)
 
 
+def test_a_static_scene_far_from_the_origin_has_no_motion():
+    """cdist's matrix-multiply path loses small distances 30 m from the origin (3% of the points of such a
+    scene got false displacements of up to 29 mm); the displacements must be exactly zero."""
+    rng = np.random.default_rng(1)
+    scene = rng.uniform(-0.3, 0.3, (16, 3, 341, 3)) + np.array([30.0, -30.0, 30.0])  # a body 0.6 m across
+    static = th.as_tensor(scene[:, :1].repeat(3, axis=1), dtype=th.float32)  # 3 equal frames
+    static[:, 1:] = static[:, 1:, th.randperm(341)]  # stored in another order
+    assert th.equal(nearest_displacements(static), th.zeros(16, 3, 341, 3))
+
+
 def test_plain_box_is_one_frame():
     plain = spaces.Box(-np.inf, np.inf, (N, 6), np.float32)
     for cls in ENCODERS.values():

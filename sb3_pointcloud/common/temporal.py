@@ -49,6 +49,10 @@ def nearest_displacements(frames: th.Tensor) -> th.Tensor:
     xyz = frames[..., :3]
     motion = th.zeros_like(xyz)
     if frames.shape[1] > 1:
+        # centred per sample: cdist's matrix-multiply path (|a|^2 + |b|^2 - 2ab) loses the small distances
+        # of points far from the origin (30 m away, false matches up to 29 mm apart); the displacements are
+        # differences, so the centre cancels
+        xyz = xyz - xyz.mean(dim=(1, 2), keepdim=True)
         current, previous = xyz[:, 1:], xyz[:, :-1]  # (B, k-1, N, 3)
         nearest = th.cdist(current, previous).argmin(dim=-1)  # (B, k-1, N)
         matched = previous.gather(2, nearest[..., None].expand_as(current))
