@@ -210,6 +210,9 @@ def test_each_extractor_gives_features_or_a_value_error(name):
             except ValueError:
                 continue
             assert out.ndim == 2 and out.shape[1] == module.features_dim
-            assert tuple(batch.shape[1:]) == space.shape
+            if name in ("pointnet", "sparseconv"):  # pool over the points: any number of them
+                assert batch.ndim == 3 and batch.shape[2] == space.shape[1]
+            else:
+                assert tuple(batch.shape[1:]) == space.shape
 
     fuzz()

@@ -78,7 +78,8 @@ def test_tasks_and_agents_are_selected_by_name():
         "cheetah-run DrQ CNN RGB 3 frames",
         "reacher-easy DrQ CNN RGB 3 frames",
     ]
-    assert len(select_agents(EXP, "cartpole-swingup", None)) == 3
+    assert len(select_agents(EXP, "reacher-easy", None)) == 3
+    assert len(select_agents(EXP, "cartpole-swingup", None)) == 4  # and the paper code's preset
     with pytest.raises(ValueError, match="no task"):
         select_agents(EXP, "cheetah-walk", None)
 
@@ -86,12 +87,23 @@ def test_tasks_and_agents_are_selected_by_name():
 @pytest.mark.slow
 def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(tmp_path, capsys):
     out = tmp_path / "planet"
-    args = ["planet-100k", "--tasks", "cartpole-swingup", "--seeds", "1", "--timesteps", "130", "--jobs", "1"]
-    args += ["--hp", "learning_starts=64", "--eval-episodes", "1", "--out", str(out)]
+    kinds = ",".join(f"{a} 3 frames" for a in PLANET100K_AGENTS)
+    args = [
+        "planet-100k",
+        "--tasks",
+        "cartpole-swingup",
+        "--agents",
+        kinds,
+        "--seeds",
+        "1",
+        "--timesteps",
+        "130",
+    ]
+    args += ["--jobs", "1", "--hp", "learning_starts=64", "--eval-episodes", "1", "--out", str(out)]
     assert main(args) == 0
     results = collect(out)
     assert sorted(results["cartpole-swingup"]) == sorted(f"{a} 3 frames" for a in PLANET100K_AGENTS)
-    for agent in select_agents(EXP, "cartpole-swingup", None):
+    for agent in select_agents(EXP, "cartpole-swingup", kinds):
         evaluations = periodic_evaluations(run_dir(out, agent, 0))
         assert evaluations is not None
         assert list(evaluations["timesteps"]) == [13 * i for i in range(1, 11)]  # every 10% of 130 steps

@@ -21,9 +21,12 @@ def load(name: str) -> dict:
 
 @pytest.mark.parametrize("name", ["drq_pc.yml", "maniskill_drq_pc.yml"])
 def test_default_3d_augmentation_is_the_shift_alone(name):
-    """The paper shifts *or* rotates (Appendix A); the default is the shift, the analogue of DrQ's."""
+    """The paper shifts *or* rotates (Appendix A); the default is the shift, the analogue of DrQ's (the
+    paper code's DMC preset shifts too, by its own ranges)."""
     entries = load(name)
+    preset = entries.pop("dmc-paper-code", None)
     assert entries and all(entry["augmentations"] == "shift" for entry in entries.values())
+    assert preset is None or list(preset["augmentations"]) == ["shift"]
 
 
 def test_sac_file_sets_no_target_update_interval():

@@ -16,7 +16,7 @@ from stable_baselines3.common.preprocessing import get_flattened_obs_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 
 from sb3_pointcloud.common.checks import check_observation_keys
-from sb3_pointcloud.common.preprocessing import is_point_cloud_space, visual_key
+from sb3_pointcloud.common.preprocessing import check_batch_shape, is_point_cloud_space, visual_key
 from sb3_pointcloud.common.temporal import LateFusionPointNetExtractor, MotionPointNetExtractor
 from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 
@@ -101,7 +101,15 @@ class PointCloudDictExtractor(BaseFeaturesExtractor):
         self.visual = visual
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        check_observation_keys(observations, self._observation_space, type(self).__name__)
+        name = type(self).__name__
+        check_observation_keys(observations, self._observation_space, name)
+        batch = observations[self.key].shape[0] if observations[self.key].ndim else 0
+        for k in self.other_keys:
+            check_batch_shape(observations[k], self._observation_space[k], f"{name} entry {k!r}")
+            if observations[k].shape[0] != batch:
+                raise ValueError(
+                    f"{name}: entry {k!r} has {observations[k].shape[0]} samples, {self.key!r} {batch}"
+                )
         feats = [self.visual(observations[self.key])]
         feats += [observations[k].flatten(start_dim=1) for k in self.other_keys]
         return th.cat(feats, dim=1)

@@ -14,13 +14,21 @@ from stable_baselines3.common.preprocessing import is_image_space
 from sb3_pointcloud.pointcloud.layout import POINTS_KEY
 
 
-def check_batch_shape(observations: th.Tensor, space: spaces.Space, name: str) -> None:
+def check_batch_shape(
+    observations: th.Tensor, space: spaces.Space, name: str, any_num_points: bool = False
+) -> None:
     """Raise ``ValueError`` unless ``observations`` is a float ``(B, *space.shape)`` batch (``B >= 1``), as
     SB3's ``preprocess_obs`` gives: a wrong shape or dtype would otherwise fail deep inside a matmul or a
-    convolution with a ``RuntimeError``."""
-    shape = tuple(observations.shape)
-    if len(shape) != len(space.shape or ()) + 1 or shape[1:] != space.shape or shape[0] == 0:
-        raise ValueError(f"{name} takes (B >= 1, *{space.shape}) batches of its space {space}, got {shape}")
+    convolution with a ``RuntimeError``. With ``any_num_points``, ``(B, N', C)`` clouds of any ``N' >= 1``
+    points pass (encoders that pool over points, e.g. of clouds padded by repetition)."""
+    shape, expected = tuple(observations.shape), tuple(space.shape or ())
+    if any_num_points and len(shape) == 3 and len(expected) == 2 and shape[1] > 0:
+        expected = (shape[1], expected[1])
+    if len(shape) != len(expected) + 1 or shape[1:] != expected or shape[0] == 0:
+        points = "N', " if any_num_points else ""
+        raise ValueError(
+            f"{name} takes (B >= 1, {points}*{space.shape}) batches of its space {space}, got {shape}"
+        )
     if not observations.is_floating_point():
         raise ValueError(f"{name} takes float batches (SB3's preprocess_obs), got {observations.dtype}")
 

@@ -148,7 +148,7 @@ class PointNetExtractor(BaseFeaturesExtractor):
         self.compile_passes = compile_auto if self.requested_compile is None else self.requested_compile
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        check_batch_shape(observations, self._observation_space, type(self).__name__)
+        check_batch_shape(observations, self._observation_space, type(self).__name__, any_num_points=True)
         if self.requested_precision == AUTO_PRECISION:
             self.use_precision_of(observations.device)
         with autocast(self.mixed_precision, observations.device):
@@ -351,7 +351,7 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         return chunks
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        check_batch_shape(observations, self._observation_space, type(self).__name__)
+        check_batch_shape(observations, self._observation_space, type(self).__name__, any_num_points=True)
         if self.backend == "spconv":
             return self._spconv_forward(observations)
         with autocast(self.mixed_precision, observations.device):
