@@ -22,7 +22,7 @@ from stable_baselines3.common.preprocessing import is_image_space
 from torch import nn
 
 from sb3_pointcloud.common.preprocessing import is_point_cloud_space, visual_key
-from sb3_pointcloud.pointcloud.layout import default_layout, get_layout
+from sb3_pointcloud.pointcloud.layout import POINTS_KEY, default_layout, get_layout
 
 Obs = th.Tensor | dict[str, th.Tensor]
 
@@ -52,7 +52,7 @@ class BaseAugmentation(nn.Module):
 
     def forward(self, obs: Obs) -> Obs:
         if isinstance(obs, Mapping):
-            key = self.key or "points"
+            key = self.key or POINTS_KEY
             return {**obs, key: self.augment(obs[key])}
         return self.augment(obs)
 
@@ -93,7 +93,7 @@ class PointCloudAugmentation(BaseAugmentation):
         super().__init__(observation_space, key, generator)
         sub = observation_space
         if isinstance(sub, spaces.Dict):
-            sub = sub[self.key or "points"]
+            sub = sub[self.key or POINTS_KEY]
         self.layout = None if sub is None else (get_layout(sub) or default_layout(sub))
 
     def rgb_slice(self, x: th.Tensor) -> slice | None:
