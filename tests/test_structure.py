@@ -99,6 +99,15 @@ def test_no_import_circles_among_the_package_modules():
     assert find_cycles(graph) == []
 
 
+def test_the_point_cloud_layer_imports_nothing_above_it():
+    """``pointcloud/`` (lifting, processing, layout, colours) is the bottom layer: ``common/``, ``envs/`` and
+    ``viz/`` build on it, so it imports none of them."""
+    graph = import_graph()
+    bottom = {m: deps for m, deps in graph.items() if m.startswith("sb3_pointcloud.pointcloud")}
+    assert "sb3_pointcloud.pointcloud.colors" in bottom
+    assert all(d.startswith("sb3_pointcloud.pointcloud") for deps in bottom.values() for d in deps), bottom
+
+
 def test_the_extractor_registry_is_one_literal_filled_by_no_import():
     """Every extractor name is in ``EXTRACTORS`` as soon as it is imported, temporal ones included."""
     code = (
