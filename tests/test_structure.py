@@ -109,16 +109,13 @@ def test_the_point_cloud_layer_imports_nothing_above_it():
 
 
 def test_the_extractor_registry_is_one_literal_filled_by_no_import():
-    """Every extractor name is in ``EXTRACTORS`` as soon as it is imported, temporal ones included."""
-    code = (
-        "from sb3_pointcloud.common.extractors import EXTRACTORS; "
-        "import sb3_pointcloud.common.temporal; "
-        "print(','.join(sorted(EXTRACTORS)))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "cnn,pointnet,pointnet_late,pointnet_motion,sparseconv"
-    source = (PACKAGE / "common" / "temporal.py").read_text()
-    assert "EXTRACTORS" not in source
+    """``EXTRACTORS`` is a literal in ``extractors.py`` naming every extractor, temporal ones included; no
+    other module adds to it."""
+    from sb3_pointcloud.common.extractors import EXTRACTORS
+
+    assert sorted(EXTRACTORS) == ["cnn", "pointnet", "pointnet_late", "pointnet_motion", "sparseconv"]
+    writers = [p for p in PACKAGE.rglob("*.py") if "EXTRACTORS" in p.read_text() and p.name != "extractors.py"]
+    assert not writers, f"{writers} touch the registry"
 
 
 def test_the_shipped_zoo_files_are_the_repository_ones():

@@ -96,6 +96,7 @@ class PointCloudDictExtractor(BaseFeaturesExtractor):
             visual_kwargs["mixed_precision"] = mixed_precision
         visual = get_extractor_class(cls)(vis_space, features_dim=features_dim, **visual_kwargs)
         self.other_keys = [k for k in observation_space.spaces if k != self.key]
+        self.other_spaces = {k: observation_space[k] for k in self.other_keys}
         state_dim = sum(get_flattened_obs_dim(observation_space[k]) for k in self.other_keys)
         super().__init__(observation_space, visual.features_dim + state_dim)
         self.visual = visual
@@ -105,7 +106,7 @@ class PointCloudDictExtractor(BaseFeaturesExtractor):
         check_observation_keys(observations, self._observation_space, name)
         batch = observations[self.key].shape[0] if observations[self.key].ndim else 0
         for k in self.other_keys:
-            check_batch_shape(observations[k], self._observation_space[k], f"{name} entry {k!r}")
+            check_batch_shape(observations[k], self.other_spaces[k], f"{name} entry {k!r}")
             if observations[k].shape[0] != batch:
                 raise ValueError(
                     f"{name}: entry {k!r} has {observations[k].shape[0]} samples, {self.key!r} {batch}"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,6 +47,18 @@ def curve_over_seeds(
     return grid, stacked.mean(0), stacked.std(0)
 
 
+def save_figure(fig: Any, path: str | os.PathLike, dpi: int | None = None) -> Path:
+    """Lay out, write (PNG, its folder made) and close a matplotlib figure; returns the path."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_learning_curves(
     runs: Mapping[str, Sequence[str | os.PathLike]],
     output: str | os.PathLike,
@@ -64,8 +77,6 @@ def plot_learning_curves(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    output = Path(output)
-    output.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
     for label, paths in runs.items():
         grid, mean, std = curve_over_seeds(paths, smoothing)
@@ -82,7 +93,4 @@ def plot_learning_curves(
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(output)
-    plt.close(fig)
-    return output
+    return save_figure(fig, output)

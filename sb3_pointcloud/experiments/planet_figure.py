@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_pointcloud.common.plotting import save_figure
 from sb3_pointcloud.envs.ids import PLANET_TASKS, dmc_env_id
 from sb3_pointcloud.experiments.configs import EXPERIMENTS, PLANET100K_AGENTS, task_label
 from sb3_pointcloud.experiments.runner import (
@@ -180,11 +181,7 @@ def plot(
         ax.axis("off")
     axes.flat[0].legend(fontsize=7, loc="upper left")
     fig.suptitle("PlaNet-100k on a 2-core CPU\nmean ± std over seeds (their number in brackets)", fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_pointcloud.common.plotting import save_figure
 from sb3_pointcloud.experiments.configs import EXPERIMENTS, frames_label
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
 from sb3_pointcloud.experiments.schema import AgentConfig
@@ -93,11 +94,7 @@ def plot_frames(summary: dict[str, Any], path: str | Path, experiment: str = "te
     ax.set_ylabel(f"{what} (m), lower is better")
     ax.set_title(f"MovingReacher3D{' chase' if steps > 1 else ''}: mean ± std over seeds")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> None:
