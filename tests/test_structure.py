@@ -114,7 +114,9 @@ def test_the_extractor_registry_is_one_literal_filled_by_no_import():
     from sb3_pointcloud.common.extractors import EXTRACTORS
 
     assert sorted(EXTRACTORS) == ["cnn", "pointnet", "pointnet_late", "pointnet_motion", "sparseconv"]
-    writers = [p for p in PACKAGE.rglob("*.py") if "EXTRACTORS" in p.read_text() and p.name != "extractors.py"]
+    writers = [
+        p for p in PACKAGE.rglob("*.py") if "EXTRACTORS" in p.read_text() and p.name != "extractors.py"
+    ]
     assert not writers, f"{writers} touch the registry"
 
 
