@@ -34,6 +34,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_pointcloud.envs import dmc
+from sb3_pointcloud.experiments.__main__ import select_agents
 from sb3_pointcloud.experiments.configs import apply_overrides, get_experiment, parse_assignments
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
 from sb3_pointcloud.experiments.runner import get_algo
@@ -137,12 +138,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     exp = apply_overrides(get_experiment("planet-100k"), parse_assignments(args.hp))
-    agents = [a for a in exp.agents if a.label.startswith(f"{args.task} ")]
-    if args.agents:
-        wanted = [a.strip() for a in args.agents.split(",")]
-        agents = [a for a in agents if a.label.split(" ", 1)[1] in wanted or a.label in wanted]
-    if not agents:
-        parser.error(f"no planet-100k agent on {args.task!r} among {args.agents}")
+    try:
+        agents = select_agents(exp, args.task, args.agents)  # the experiment's own --tasks / --agents rules
+    except ValueError as error:
+        parser.error(str(error))
     print(
         f"{args.task}, {args.steps} steps after {args.warmup}, {args.threads} thread(s), ms per agent step:"
     )

@@ -18,7 +18,13 @@ import os
 import sys
 import time
 
-from sb3_pointcloud.experiments.configs import EXPERIMENTS, apply_overrides, get_experiment, parse_assignments
+from sb3_pointcloud.experiments.configs import (
+    EXPERIMENTS,
+    apply_overrides,
+    get_experiment,
+    parse_assignments,
+    split_task_label,
+)
 from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
@@ -44,12 +50,12 @@ def select_agents(exp: ExperimentConfig, tasks: str | None, agents: str | None) 
         unknown = sorted(set(wanted_tasks) - set(known_tasks))
         if unknown:
             raise ValueError(f"{exp.name} has no task {unknown}; its tasks: {known_tasks}")
-        selected = [a for a in selected if a.label.split(" ", 1)[0] in wanted_tasks]
+        selected = [a for a in selected if split_task_label(a.label)[0] in wanted_tasks]
     if agents:
         wanted = [a.strip() for a in agents.split(",")]
 
         def name(label: str) -> str | None:  # "DrQ CNN RGB 3 frames" of "cheetah-run DrQ CNN RGB 3 frames"
-            task, _, rest = label.partition(" ")
+            task, rest = split_task_label(label)
             return rest if task in known_tasks else None
 
         selected = [a for a in selected if a.label in wanted or name(a.label) in wanted]

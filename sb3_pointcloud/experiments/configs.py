@@ -345,12 +345,12 @@ PLANET100K_AGENTS = {
 }
 #: CPU sizes shared by the three agents (the multi-step experiment's: batch 32, K = M = 1, 256 x 256 heads,
 #: PointNet [32, 64, 128]; the CNN keeps DrQ's encoder); the buffer holds the whole 100k-step run
-PLANET100K_CPU_OVERRIDES: dict[str, Any] = dict(
-    batch_size=32,
-    K=1,
-    M=1,
-    policy_kwargs=dict(features_extractor_kwargs=dict(mlp_dims=[32, 64, 128]), net_arch=[256, 256]),
-)
+PLANET100K_CPU_OVERRIDES: dict[str, Any] = {
+    k: v for k, v in MULTISTEP_CPU_OVERRIDES.items() if k != "buffer_size"
+}
+PLANET100K_CNN_OVERRIDES: dict[str, Any] = {
+    k: v for k, v in MULTISTEP_CNN_OVERRIDES.items() if k != "buffer_size"
+}
 
 
 #: The paper code's DMC preset (``dmc-paper-code`` in drq_pc.yml: gamma 0.95, the x / height shift of
@@ -369,6 +369,13 @@ def task_label(domain: str, task: str) -> str:
     return f"{domain}-{task}"
 
 
+def split_task_label(label: str) -> tuple[str, str]:
+    """``("cheetah-run", "DrQ CNN RGB 3 frames")`` of a multi-task experiment's agent label
+    ``"cheetah-run DrQ CNN RGB 3 frames"`` (the inverse of the ``task_label`` prefix)."""
+    task, _, agent = label.partition(" ")
+    return task, agent
+
+
 def _planet100k_agents() -> list[AgentConfig]:
     """Every PlaNet task x the three agents, labelled ``"<domain>-<task> <agent> 3 frames"``."""
     agents = []
@@ -378,7 +385,7 @@ def _planet100k_agents() -> list[AgentConfig]:
             label = f"{task_label(domain, task)} {name} {frames_label(DMC_FRAME_STACK)}"
             agent = dmc_agent(label, domain, task, obs_mode, augment=True, frame_stack=DMC_FRAME_STACK)
             if encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads / batch / K, M
-                sizes = {**PLANET100K_CPU_OVERRIDES, "policy_kwargs": dict(net_arch=[256, 256])}
+                sizes = PLANET100K_CNN_OVERRIDES
             else:
                 sizes = merge_overrides(
                     PLANET100K_CPU_OVERRIDES, dict(policy_kwargs=dict(features_extractor_class=encoder))

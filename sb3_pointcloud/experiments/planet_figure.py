@@ -19,7 +19,7 @@ import numpy as np
 
 from sb3_pointcloud.common.plotting import save_figure
 from sb3_pointcloud.envs.ids import PLANET_TASKS, dmc_env_id
-from sb3_pointcloud.experiments.configs import EXPERIMENTS, PLANET100K_AGENTS, task_label
+from sb3_pointcloud.experiments.configs import EXPERIMENTS, PLANET100K_AGENTS, split_task_label, task_label
 from sb3_pointcloud.experiments.runner import (
     EVAL_SEED,
     RandomAgent,
@@ -45,12 +45,6 @@ RANDOM_EPISODES = 10
 EXPERIMENT = "planet-100k"
 
 
-def split_label(label: str) -> tuple[str, str]:
-    """``("cheetah-run", "DrQ CNN RGB 3 frames")`` of ``"cheetah-run DrQ CNN RGB 3 frames"``."""
-    task, _, agent = label.partition(" ")
-    return task, agent
-
-
 def action_repeat(task: str) -> int:
     return next(repeat for (d, t), (repeat, _) in PLANET_TASKS.items() if task_label(d, t) == task)
 
@@ -59,7 +53,7 @@ def collect(out: str | Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """``{task: {agent: [finished run: done.json + "curve" (sim steps, mean return)]}}``."""
     results: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for agent in EXPERIMENTS[EXPERIMENT].agents:
-        task, name = split_label(agent.label)
+        task, name = split_task_label(agent.label)
         seed = 0
         while (path := run_dir(out, agent, seed)).exists():
             if is_done(path):
