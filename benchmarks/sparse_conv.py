@@ -179,7 +179,8 @@ def breakdown(space, args, mixed_precision: str | None) -> dict[str, float]:
 
         def convs():
             outs = []
-            for x, (_, _, kmap) in zip(leaves, chunks, strict=True):
+            for x, (_, _, levels) in zip(leaves, chunks, strict=True):
+                kmap = levels[0][0]  # "paper_text": one submanifold map for the 3 layers
                 for i, (conv, norm) in enumerate(zip(ext.convs, ext.norms, strict=True)):
                     x = norm(conv(x, kmap))
                     x = x.relu() if i < last else x

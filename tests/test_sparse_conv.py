@@ -66,7 +66,7 @@ def test_gradcheck():
     g = th.Generator().manual_seed(0)
     feats = th.randn(grid.num_voxels, 3, dtype=th.float64, generator=g, requires_grad=True)
     weight = th.randn(27, 3, 2, dtype=th.float64, generator=g, requires_grad=True)
-    assert th.autograd.gradcheck(lambda f, w: sc.SubMConv3dFunction.apply(f, w, kmap), (feats, weight))
+    assert th.autograd.gradcheck(lambda f, w: sc.SparseConv3dFunction.apply(f, w, kmap), (feats, weight))
 
 
 def test_isolated_voxels_only_see_centre():
@@ -148,7 +148,7 @@ def test_chunked_and_quantised_steps_match_dense_conv3d_forward_and_backward(mon
     th.testing.assert_close(g_feat, r_feat)
     th.testing.assert_close(g_w, r_w)
     assert th.autograd.gradcheck(
-        lambda f, w: sc.SubMConv3dFunction.apply(f, w, kmap), (feats.detach().requires_grad_(), conv.weight)
+        lambda f, w: sc.SparseConv3dFunction.apply(f, w, kmap), (feats.detach().requires_grad_(), conv.weight)
     )
 
 
@@ -493,3 +493,73 @@ def test_sparse_conv_benchmark_runs_and_writes_its_plot(tmp_path):
         assert f"{dtype}: executed GFLOP per step" in result.stdout
     assert (tmp_path / "sparse_conv_breakdown.png").stat().st_size > 0
     assert "3 sparse convs + LayerNorm, backward" in (tmp_path / "sparse_conv_breakdown.txt").read_text()
+
+
+# --- strided sparse convolution (kernel 4, stride 2: the paper's released SparseCNN) ---------------------
+
+
+def strided_dense_reference(fine, coarse, feats, conv):
+    """conv3d (kernel 4, stride 2, padding 1) on the dense grid, read at the occupied coarse cells: output
+    ``j`` reads inputs ``2j - 1 ... 2j + 2``. Input coordinates are the absolute ones (``coords + origin``),
+    shifted by an even amount to be >= 0, so that the cells ``floor(c / 2)`` are those of the dense grid."""
+    c = fine.coords + fine.origin
+    base = th.div(c.min(0).values, 2, rounding_mode="floor") * 2
+    c = c - base
+    size = int(c.max()) + 2
+    size += size % 2
+    dense = th.zeros(fine.batch_size, size, size, size, feats.shape[1], dtype=feats.dtype)
+    dense = dense.index_put((fine.batch_index, c[:, 0], c[:, 1], c[:, 2]), feats).permute(0, 4, 1, 2, 3)
+    w = th.zeros(conv.weight.shape[2], conv.weight.shape[1], 4, 4, 4, dtype=feats.dtype)
+    for k, (dx, dy, dz) in enumerate(sc.strided_offsets(4)):
+        w[:, :, dx + 1, dy + 1, dz + 1] = conv.weight[k].t()
+    ref = F.conv3d(dense, w, conv.bias, stride=2, padding=1)
+    j = coarse.coords + coarse.origin - th.div(base, 2, rounding_mode="floor")
+    return ref[coarse.batch_index, :, j[:, 0], j[:, 1], j[:, 2]]
+
+
+def test_downsample_takes_the_cells_of_the_absolute_coordinates():
+    # -3 -> -2, -1 and 0 -> 0... in cells: floor(-3/2) = -2, floor(-1/2) = -1, floor(0/2) = 0, floor(1/2) = 0
+    coords = th.tensor([[-3, 0, 0], [-1, 0, 0], [0, 0, 0], [1, 0, 0]])
+    grid = sc.voxelize(coords, th.zeros(4, dtype=th.long), 1)
+    coarse = sc.downsample(grid)
+    assert sorted((coarse.coords + coarse.origin)[:, 0].tolist()) == [-2, -1, 0]
+    assert sc.strided_offsets(4)[0] == (-1, -1, -1) and len(sc.strided_offsets(4)) == 64
+
+
+@pytest.mark.parametrize("fused", [False, True])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_strided_conv_matches_dense_conv3d_forward_and_backward(fused, seed):
+    """Both gradients too, through the compiled kernel and the PyTorch steps, on a grid with negative and
+    odd coordinates (the cells must follow the absolute grid) and two samples that must not mix."""
+    th.manual_seed(seed)
+    coords, b = random_sites(120, 7, 2, seed=seed)
+    coords = coords - 3  # negative and odd coordinates
+    fine = sc.voxelize(coords, b, 2)
+    coarse = sc.downsample(fine)
+    kmap = sc.build_strided_kernel_map(fine, coarse)
+    assert kmap.centre is None and sum(kmap.counts) == kmap.in_idx.numel() > fine.num_voxels
+    conv = sc.StridedConv3d(5, 6, bias=True, fused_kernel=fused)
+    if not fused:  # the compiled kernel runs fp32; the PyTorch steps are checked in float64
+        conv = conv.double()
+    th.nn.init.normal_(conv.bias)
+    dtype = conv.weight.dtype
+    feats = th.randn(fine.num_voxels, 5, dtype=dtype, requires_grad=True)
+    ref_feats = feats.detach().clone().requires_grad_()
+    out = conv(feats, kmap)
+    ref = strided_dense_reference(fine, coarse, ref_feats, conv)
+    assert out.shape == (coarse.num_voxels, 6)
+    grad = th.randn_like(ref)
+    g_feat, g_w, g_b = th.autograd.grad(out, (feats, conv.weight, conv.bias), grad)
+    r_feat, r_w, r_b = th.autograd.grad(ref, (ref_feats, conv.weight, conv.bias), grad)
+    for got, want in ((out, ref), (g_feat, r_feat), (g_w, r_w), (g_b, r_b)):
+        th.testing.assert_close(got, want)
+
+
+def test_strided_conv_gradcheck():
+    coords, b = random_sites(30, 5, 2, seed=2)
+    fine = sc.voxelize(coords, b, 2)
+    kmap = sc.build_strided_kernel_map(fine, sc.downsample(fine))
+    g = th.Generator().manual_seed(0)
+    feats = th.randn(fine.num_voxels, 3, dtype=th.float64, generator=g, requires_grad=True)
+    weight = th.randn(64, 3, 2, dtype=th.float64, generator=g, requires_grad=True)
+    assert th.autograd.gradcheck(lambda f, w: sc.SparseConv3dFunction.apply(f, w, kmap), (feats, weight))

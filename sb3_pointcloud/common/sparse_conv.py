@@ -14,7 +14,7 @@ How the pure-PyTorch version works:
    (the pairs of ``-d`` are those of ``d`` swapped). Submanifold layers keep the sites, so one map serves
    every layer at that resolution; :class:`VoxelGridCache` also shares it between encoders that see the
    same tensor (DrQ's online and target encoders on the next observations).
-3. :class:`SubMConv3dFunction` computes ``out[o] = sum_d feat[in_d(o)] @ W_d``: a dense matmul for the
+3. :class:`SparseConv3dFunction` computes ``out[o] = sum_d feat[in_d(o)] @ W_d``: a dense matmul for the
    centre offset, then steps of one gather, one GEMM and one ``index_add_`` per offset, in cache-sized
    chunks on CPU, with a hand-written backward; the GEMMs run in bf16 under bf16 autocast.
 
@@ -48,6 +48,8 @@ class VoxelGrid:
     :param batch_size: number of samples.
     :param first_point: the first input point of every voxel, ``(V,)``.
     :param other_points: the input points that are not the first of their voxel, ``(P - V,)``.
+    :param origin: the integer coordinates that ``coords`` are shifted by, ``(3,)``: the input coordinates
+        of a voxel are ``coords + origin`` (strided layers downsample those, not the shifted ones).
     """
 
     keys: th.Tensor
@@ -58,6 +60,7 @@ class VoxelGrid:
     batch_size: int
     first_point: th.Tensor
     other_points: th.Tensor
+    origin: th.Tensor
 
     @property
     def num_voxels(self) -> int:
@@ -66,21 +69,22 @@ class VoxelGrid:
 
 @dataclass
 class KernelMap:
-    """Neighbour pairs of all non-centre kernel offsets, grouped by offset:
-    ``out[out_idx[p]] += feat[in_idx[p]] @ W[offset of p]``; the centre offset (every voxel to itself) is
-    handled as a dense matmul. Paper: https://arxiv.org/abs/2306.06799 (SparseConvNet).
+    """Neighbour pairs of the kernel offsets, grouped by offset:
+    ``out[out_idx[p]] += feat[in_idx[p]] @ W[offset of p]``. In a submanifold map the centre offset (every
+    voxel to itself) has no pairs and is a dense matmul; a strided map (:func:`build_strided_kernel_map`)
+    has no centre. Paper: https://arxiv.org/abs/2306.06799 (SparseConvNet).
 
-    :param in_idx: input voxel of every pair, ``(P,)``, offsets in :func:`kernel_offsets` order.
+    :param in_idx: input voxel of every pair, ``(P,)``, grouped by offset in kernel order.
     :param out_idx: output voxel of every pair, ``(P,)``.
     :param counts: pairs per offset (27 entries for kernel 3; 0 for the centre).
-    :param centre: index of the centre offset.
-    :param num_voxels: number of voxels.
+    :param centre: index of the centre offset, or ``None`` (strided maps).
+    :param num_voxels: number of output voxels (the input voxels too in a submanifold map).
     """
 
     in_idx: th.Tensor
     out_idx: th.Tensor
     counts: list[int]
-    centre: int
+    centre: int | None
     num_voxels: int
 
     def segments(self) -> list[tuple[int, int, int]]:
@@ -102,8 +106,9 @@ def voxelize(coords: th.Tensor, batch_index: th.Tensor, batch_size: int) -> Voxe
     :return: the :class:`VoxelGrid`.
     """
     coords = coords.long()
+    origin = coords.min(dim=0).values - 1
     # Shift to >= 1 so that every neighbour (coordinate +-1) stays inside [0, extent + 2]: no wrap-around.
-    coords = coords - coords.min(dim=0).values + 1
+    coords = coords - origin
     extent = coords.max(dim=0).values + 2  # neighbours reach extent + 1 < extent + 2
     e = [int(v) for v in extent.tolist()]
     s_z, s_y, s_x = 1, e[2], e[2] * e[1]
@@ -130,6 +135,7 @@ def voxelize(coords: th.Tensor, batch_index: th.Tensor, batch_size: int) -> Voxe
         batch_size=batch_size,
         first_point=first,
         other_points=(~is_first).nonzero().squeeze(1),
+        origin=origin,
     )
 
 
@@ -149,7 +155,7 @@ def build_kernel_map(grid: VoxelGrid, kernel_size: int = 3) -> KernelMap:
     Submanifold neighbourhoods are symmetric: ``in`` is ``out``'s neighbour at offset ``d`` exactly when
     ``out`` is ``in``'s at ``-d``, so the pairs of ``-d`` are those of ``d`` swapped and only the offsets
     after the centre are searched. Within an offset both index arrays are increasing (keys are sorted), so
-    the gathers and scatters of :class:`SubMConv3dFunction` walk memory forwards.
+    the gathers and scatters of :class:`SparseConv3dFunction` walk memory forwards.
     """
     if kernel_size // 2 > 1:
         raise ValueError("The key layout leaves a margin of one voxel: kernel_size must be 1 or 3")
@@ -175,6 +181,54 @@ def build_kernel_map(grid: VoxelGrid, kernel_size: int = 3) -> KernelMap:
     out_idx = th.cat([*reversed(in_half), *out_half])
     counts = [*reversed(counts_half), 0, *counts_half]
     return KernelMap(in_idx, out_idx, counts, centre, n)
+
+
+def strided_offsets(kernel_size: int = 4) -> list[tuple[int, int, int]]:
+    """Offsets of a strided kernel in ``itertools.product`` order (x slowest), as torchsparse lays them out:
+    ``range(-(k // 2) + 1, k // 2 + 1)`` per axis, e.g. ``-1, 0, 1, 2`` for ``k = 4`` (64 offsets)."""
+    if kernel_size < 1:
+        raise ValueError(f"kernel_size must be positive, got {kernel_size}")
+    axis = range(-(kernel_size // 2) + 1, kernel_size // 2 + 1)
+    return list(itertools.product(axis, repeat=3))
+
+
+def downsample(grid: VoxelGrid, stride: int = 2) -> VoxelGrid:
+    """The coarser grid of a strided layer: one voxel per occupied cell ``floor(c / stride)`` of the input
+    voxels' coordinates ``c`` (``grid.coords + grid.origin``). Its ``point_to_voxel`` maps each input voxel
+    to its cell."""
+    if stride < 1:
+        raise ValueError(f"stride must be positive, got {stride}")
+    return voxelize(
+        th.div(grid.coords + grid.origin, stride, rounding_mode="floor"), grid.batch_index, grid.batch_size
+    )
+
+
+def build_strided_kernel_map(
+    fine: VoxelGrid, coarse: VoxelGrid, kernel_size: int = 4, stride: int = 2
+) -> KernelMap:
+    """Pairs of a strided convolution from the voxels of ``fine`` to those of ``coarse`` (:func:`downsample`):
+    output ``j`` reads the input voxels ``c = stride * j + d`` for the offsets ``d`` of
+    :func:`strided_offsets`, i.e. a dense ``conv3d(stride=stride, padding=kernel_size // 2 - 1)`` evaluated
+    at the occupied coarse cells (for ``k = 4, s = 2``: inputs ``2j - 1 ... 2j + 2``, as torchsparse reads
+    them). Every input voxel is tried against the offsets of its parity only (``(c - d) % stride == 0``),
+    and the candidate cells are looked up by binary search in the coarse keys. Within an offset, inputs and
+    outputs occur at most once and increase, as in :func:`build_kernel_map`."""
+    device = fine.keys.device
+    offsets = th.tensor(strided_offsets(kernel_size), device=device)  # (K, 3)
+    shifted = (fine.coords + fine.origin)[None] - offsets[:, None]  # c - d, (K, V_in, 3)
+    cells = th.div(shifted, stride, rounding_mode="floor") - coarse.origin  # in the coarse grid's frame
+    lo, hi = coarse.coords.min(dim=0).values, coarse.coords.max(dim=0).values
+    ok = ((shifted % stride == 0) & (cells >= lo) & (cells <= hi)).all(dim=2)
+    offset_id, in_idx = ok.nonzero(as_tuple=True)  # grouped by offset, inputs increasing within one
+    j = cells[offset_id, in_idx]
+    s_x, s_y, s_z = coarse.strides
+    s_b = s_x * (int(hi[0]) + 2)  # voxelize's batch stride: x extent (max + 2) times s_x
+    query = fine.batch_index[in_idx] * s_b + j[:, 0] * s_x + j[:, 1] * s_y + j[:, 2] * s_z
+    pos = th.searchsorted(coarse.keys, query).clamp_(max=coarse.num_voxels - 1)
+    found = coarse.keys[pos] == query
+    offset_id, in_idx, out_idx = offset_id[found], in_idx[found], pos[found]
+    counts = th.bincount(offset_id, minlength=offsets.shape[0]).tolist()
+    return KernelMap(in_idx, out_idx, counts, None, coarse.num_voxels)
 
 
 #: Pairs per gather / GEMM / scatter step on CPU: the gathered rows of one step stay small (a few MB, in
@@ -275,15 +329,16 @@ def conv_compute_dtype(features: th.Tensor) -> th.dtype:
     return features.dtype
 
 
-class SubMConv3dFunction(th.autograd.Function):
+class SparseConv3dFunction(th.autograd.Function):
     """``out[o] = sum_k feat[in_k] @ weight[k]`` over the pairs of a :class:`KernelMap` (no bias).
 
-    The centre offset (every voxel to itself) is one dense matmul; the other pairs are processed in steps
-    of one gather, one GEMM with that step's offset weight and one ``index_add_`` into the output, so no
-    ``(pairs, channels)`` array is ever materialised. The backward does the same with the transposed
-    weights (gradient of the features) and accumulates ``feat[in]^T grad[out]`` per offset (gradient of
-    the weights). On CPU in bf16, every GEMM's row count is a multiple of :data:`CPU_GEMM_ROW_QUANTUM`
-    (a step's window reaches back over earlier pairs, whose products are dropped).
+    The centre offset of a submanifold map (every voxel to itself) is one dense matmul; the other pairs are
+    processed in steps of one gather, one GEMM with that step's offset weight and one ``index_add_`` into
+    the output, so no ``(pairs, channels)`` array is ever materialised. The backward does the same with the
+    transposed weights (gradient of the features) and accumulates ``feat[in]^T grad[out]`` per offset
+    (gradient of the weights). On CPU in bf16, every GEMM's row count is a multiple of
+    :data:`CPU_GEMM_ROW_QUANTUM` (a step's window reaches back over earlier pairs, whose products are
+    dropped).
 
     ``compute_dtype`` (e.g. ``th.bfloat16``) is the dtype of the GEMM operands; outputs, accumulation and
     gradients stay in the dtype of ``features`` (fp32 master weights). ``None``: the features' dtype, which
@@ -305,7 +360,10 @@ class SubMConv3dFunction(th.autograd.Function):
         with th.autocast(features.device.type, enabled=False):  # dtypes are chosen here, not by autocast
             f, w = features.to(dtype).contiguous(), weight.to(dtype).contiguous()
             kernels = _fused_kernels(f, features.dtype, weight.dtype, fused_kernel)
-            out = _dense_mm(f, w[kmap.centre], features.dtype)
+            if kmap.centre is None:
+                out = features.new_zeros(kmap.num_voxels, w.shape[2])
+            else:
+                out = _dense_mm(f, w[kmap.centre], features.dtype)
             if kernels is not None:
                 kernels.gather_gemm_scatter(
                     f, w, kmap.in_idx, kmap.out_idx, _flat_segments(kmap), out, FUSED_BLOCK_ROWS
@@ -334,10 +392,15 @@ class SubMConv3dFunction(th.autograd.Function):
             q = _quantum(g)
             w_t = w.transpose(1, 2).contiguous()
             if need_f:
-                grad_f = _dense_mm(g, w_t[kmap.centre], feature_dtype)
+                grad_f = (
+                    f.new_zeros(f.shape, dtype=feature_dtype)
+                    if kmap.centre is None
+                    else _dense_mm(g, w_t[kmap.centre], feature_dtype)
+                )
             if need_w:
                 grad_w = th.zeros(w.shape, dtype=weight_dtype, device=w.device)
-                grad_w[kmap.centre] = _dense_t_mm(f, g)
+                if kmap.centre is not None:
+                    grad_w[kmap.centre] = _dense_t_mm(f, g)
             if ctx.kernels is not None:  # the same pairs, read the other way round
                 segments = _flat_segments(kmap)
                 if need_f:
@@ -456,7 +519,53 @@ class SubMConv3d(nn.Module):
     def forward(self, features: th.Tensor, kmap: KernelMap) -> th.Tensor:
         """Output features ``(V, out_channels)`` at the input voxels; the GEMMs run in
         :func:`conv_compute_dtype` (bf16 under bf16 autocast), the output is in the features' dtype."""
-        out = SubMConv3dFunction.apply(
+        out = SparseConv3dFunction.apply(
+            features, self.weight, kmap, conv_compute_dtype(features), self.fused_kernel
+        )
+        return out if self.bias is None else out + self.bias
+
+
+class StridedConv3d(nn.Module):
+    """Regular (not submanifold) sparse 3D convolution with a stride, as torchsparse's ``spnn.Conv3d(c_in,
+    c_out, kernel_size=4, stride=2)`` in the paper's released SparseCNN: each layer halves the grid
+    (:func:`downsample`), and output ``j`` sums ``feat[c] @ W[d]`` over the input voxels ``c = 2j + d``
+    (:func:`build_strided_kernel_map`). No bias by default, as torchsparse's.
+
+    Output sites: the cells that hold an input voxel (``floor(c / 2)``, MinkowskiEngine's and torchsparse's
+    rule when kernel = stride). torchsparse 1.x, for a kernel larger than the stride, also creates the cells
+    one step beyond on the far side that the kernel's footprint touches, some of which read no input; those
+    are not made here.
+
+    Paper: https://arxiv.org/abs/2306.06799 (SparseConvNet; the released code's ``SparseCNN``).
+
+    :param in_channels: input feature channels.
+    :param out_channels: output feature channels.
+    :param kernel_size: kernel edge (4 in the paper's code).
+    :param stride: grid downsampling factor (2).
+    :param bias: whether to add a learned bias.
+    :param fused_kernel: as :class:`SubMConv3d`'s.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int = 4,
+        stride: int = 2,
+        bias: bool = False,
+        fused_kernel: bool | None = None,
+    ):
+        super().__init__()
+        self.kernel_size, self.stride, self.fused_kernel = kernel_size, stride, fused_kernel
+        n_offsets = len(strided_offsets(kernel_size))
+        self.weight = nn.Parameter(th.empty(n_offsets, in_channels, out_channels))
+        self.bias = nn.Parameter(th.zeros(out_channels)) if bias else None
+        bound = 1.0 / math.sqrt(in_channels * n_offsets)  # nn.Conv3d's default fan-in scaling
+        nn.init.uniform_(self.weight, -bound, bound)
+
+    def forward(self, features: th.Tensor, kmap: KernelMap) -> th.Tensor:
+        """Output features ``(V_coarse, out_channels)`` at the voxels of the coarse grid of ``kmap``."""
+        out = SparseConv3dFunction.apply(
             features, self.weight, kmap, conv_compute_dtype(features), self.fused_kernel
         )
         return out if self.bias is None else out + self.bias

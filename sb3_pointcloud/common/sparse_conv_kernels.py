@@ -1,6 +1,6 @@
 """The compiled CPU kernels of the submanifold sparse convolution (``csrc/sparse_conv_cpu.cpp``).
 
-Each step of :class:`~sb3_pointcloud.common.sparse_conv.SubMConv3dFunction` on CPU is a gather of rows, a
+Each step of :class:`~sb3_pointcloud.common.sparse_conv.SparseConv3dFunction` on CPU is a gather of rows, a
 GEMM with one offset's weight and a scatter-add of the products. In plain PyTorch those are three operators
 with a fresh tensor between each; the kernel here runs them per block of rows in small per-thread buffers,
 converts the bf16 products while adding them into the fp32 output, and gives every GEMM one shape

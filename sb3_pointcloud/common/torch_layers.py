@@ -224,20 +224,28 @@ SPARSE_CHUNK_POINTS = 32768
 
 
 class SparseConvExtractor(BaseFeaturesExtractor):
-    """SparseConvNet encoder of the paper: a 2-layer point MLP to 128 channels, voxelisation with one feature
-    per voxel, 3 submanifold sparse 3D convolutions (kernel 3, stride 1) with LayerNorm and ReLU except after
-    the last, a global max-pool per sample, then Linear + LayerNorm.
+    """SparseConvNet encoder of the paper, in one of two architectures (``arch``):
+
+    - ``"paper_text"`` (default): Appendix A's network: a 2-layer point MLP to 128 channels, voxelisation
+      with one feature per voxel, 3 submanifold sparse 3D convolutions (kernel 3, stride 1, widths
+      64, 128, 128) with LayerNorm and ReLU except after the last, a global max-pool per sample, then
+      Linear + LayerNorm;
+    - ``"paper_code"``: the released code's ``SparseCNN`` (``pyrl/networks/backbones/sp_resnet.py``): a point
+      MLP ``[C, 32, 32]`` with LayerNorm except after the first layer and ReLU after both, voxel **mean**
+      pooling, 3 regular sparse convolutions of kernel 4 and **stride 2** (widths 64, 64, 128, no bias),
+      each followed by LayerNorm (eps 1e-6) and ReLU, so that every layer halves the grid and the active
+      voxels shrink layer by layer (:class:`~sb3_pointcloud.common.sparse_conv.StridedConv3d`), then the
+      global max-pool and Linear + LayerNorm. Far fewer FLOPs (``docs/sparse_conv.md``).
 
     Voxel pooling (``voxel_pool``): the paper's code averages the point features of a voxel (torchsparse's
     voxelize). Clouds here are padded to a fixed size by repeating points, which would pull a plain mean
     towards the repeated points, so ``"mean"`` averages over the *distinct* points of the voxel (each point
     weighted by one over its number of copies in the sample, found by a 64-bit hash of its values).
-    ``"max"`` (default) is unchanged by repeats by construction, needs no de-duplication and is what the
-    results in ``docs/results.md`` used.
+    ``"max"`` is unchanged by repeats by construction and needs no de-duplication.
 
     Speed (``torch`` backend, ``docs/sparse_conv.md``): voxels of different samples never interact, so
-    on CPU the encoder runs in chunks of about :data:`SPARSE_CHUNK_POINTS` points; the voxel grid and kernel
-    map of each chunk are built once, shared by the 3 layers, and kept in
+    on CPU the encoder runs in chunks of about :data:`SPARSE_CHUNK_POINTS` points; the voxel grids and kernel
+    maps of each chunk are built once (one for the 3 submanifold layers, one per strided layer) and kept in
     :data:`~sb3_pointcloud.common.sparse_conv.VOXEL_GRID_CACHE` for other encoders given the same points.
     The outputs are those of running the whole batch at once. On CPU the neighbour pairs of each layer go
     through a compiled gather-GEMM-scatter kernel (``fused_kernel``).
@@ -247,10 +255,13 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     :param observation_space: a point-cloud ``Box((k*N, C))``; xyz in metres.
     :param features_dim: output features.
     :param voxel_size: voxel edge length, in the units of xyz (metres).
-    :param point_mlp_dims: widths of the point MLP applied before voxelisation.
-    :param conv_dims: output channels of the sparse convolutions.
-    :param backend: ``"torch"`` (pure PyTorch, CPU and CUDA) or ``"spconv"`` (CUDA, needs spconv).
-    :param voxel_pool: ``"max"`` or ``"mean"`` (over distinct points) of the point features of a voxel.
+    :param point_mlp_dims: widths of the point MLP applied before voxelisation (``None``: the arch's).
+    :param conv_dims: output channels of the sparse convolutions (``None``: the arch's).
+    :param backend: ``"torch"`` (pure PyTorch, CPU and CUDA) or ``"spconv"`` (CUDA, needs spconv;
+        ``"paper_text"`` only).
+    :param voxel_pool: ``"max"`` or ``"mean"`` (over distinct points) of the point features of a voxel
+        (``None``: ``"max"`` for ``"paper_text"``, ``"mean"`` for ``"paper_code"``).
+    :param arch: ``"paper_text"`` or ``"paper_code"``, see above.
     :param mixed_precision: ``"bf16"`` runs the encoder under bf16 autocast: the point MLP's and head's
         matmuls and the sparse convolutions' GEMMs in bf16, with fp32 weights, accumulation into fp32
         outputs, fp32 LayerNorm statistics and fp32 output features (``torch`` backend only); ``None``:
@@ -261,27 +272,43 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         names the missing compiler or ninja), ``False`` never. The outputs agree up to float reordering.
     """
 
+    #: per architecture: point MLP widths, conv widths, voxel pooling
+    ARCH_DEFAULTS: dict[str, tuple[tuple[int, ...], tuple[int, ...], str]] = {
+        "paper_text": ((128, 128), (64, 128, 128), "max"),
+        "paper_code": ((32, 32), (64, 64, 128), "mean"),
+    }
+
     def __init__(
         self,
         observation_space: spaces.Space,
         features_dim: int = 50,
         voxel_size: float = 0.05,
-        point_mlp_dims: Sequence[int] = (128, 128),
-        conv_dims: Sequence[int] = (64, 128, 128),
+        point_mlp_dims: Sequence[int] | None = None,
+        conv_dims: Sequence[int] | None = None,
         backend: str = "torch",
-        voxel_pool: str = "max",
+        voxel_pool: str | None = None,
+        arch: str = "paper_text",
         mixed_precision: str | None = None,
         fused_kernel: bool | None = None,
     ):
         space = check_point_cloud_space(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
         self.mixed_precision = check_mixed_precision(mixed_precision)
+        if arch not in self.ARCH_DEFAULTS:
+            raise ValueError(f"arch must be one of {sorted(self.ARCH_DEFAULTS)}, got {arch!r}")
+        self.arch = arch
+        default_mlp, default_convs, default_pool = self.ARCH_DEFAULTS[arch]
+        point_mlp_dims = tuple(point_mlp_dims or default_mlp)
+        conv_dims = tuple(conv_dims or default_convs)
+        voxel_pool = voxel_pool or default_pool
         if backend not in ("torch", "spconv"):
             raise ValueError(f"backend must be 'torch' or 'spconv', got {backend!r}")
         if backend == "spconv" and mixed_precision is not None:
             raise ValueError(
                 f"mixed_precision={mixed_precision!r} needs backend='torch' (the spconv backend runs in fp32)"
             )
+        if backend == "spconv" and arch != "paper_text":
+            raise ValueError(f"arch={arch!r} needs backend='torch' (the spconv backend builds 'paper_text')")
         if voxel_pool not in ("max", "mean"):
             raise ValueError(f"voxel_pool must be 'max' or 'mean', got {voxel_pool!r}")
         self.voxel_pool = voxel_pool
@@ -289,21 +316,23 @@ class SparseConvExtractor(BaseFeaturesExtractor):
             raise ValueError(f"voxel_size must be positive, got {voxel_size}")
         self.voxel_size = voxel_size
         self.backend = backend
-        self.point_mlp = mlp_ln(space.shape[1], point_mlp_dims, last_activation=True)
+        strided = arch == "paper_code"
+        # paper code: ConvMLP([C, 32, 32], LN, ReLU, ignore_first_ln=True, activated output)
+        self.point_mlp = mlp_ln(space.shape[1], point_mlp_dims, last_activation=True, first_norm=not strided)
         in_dim = point_mlp_dims[-1]
         self.convs = nn.ModuleList()
         self.norms = nn.ModuleList()
-        if backend == "spconv":
-            spconv = sc.require_spconv()
-            for d in conv_dims:
-                self.convs.append(spconv.SubMConv3d(in_dim, d, 3, indice_key="subm"))
-                self.norms.append(nn.LayerNorm(d))
-                in_dim = d
-        else:
-            for d in conv_dims:
+        for d in conv_dims:
+            if backend == "spconv":
+                self.convs.append(sc.require_spconv().SubMConv3d(in_dim, d, 3, indice_key="subm"))
+            elif strided:
+                self.convs.append(
+                    sc.StridedConv3d(in_dim, d, kernel_size=4, stride=2, fused_kernel=fused_kernel)
+                )
+            else:
                 self.convs.append(sc.SubMConv3d(in_dim, d, 3, fused_kernel=fused_kernel))
-                self.norms.append(nn.LayerNorm(d))
-                in_dim = d
+            self.norms.append(nn.LayerNorm(d, eps=1e-6) if strided else nn.LayerNorm(d))
+            in_dim = d
         self.head = nn.Sequential(nn.Linear(in_dim, features_dim), nn.LayerNorm(features_dim))
 
     def voxel_grid(self, points: th.Tensor) -> sc.VoxelGrid:
@@ -331,14 +360,26 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         grid = self.voxel_grid(points)
         return grid, self.pool_voxels(points, grid)
 
-    def chunk_grids(self, points: th.Tensor) -> list[tuple[slice, sc.VoxelGrid, sc.KernelMap]]:
-        """``(sample rows, voxel grid, kernel map)`` of every chunk of the batch: built once per resolution,
-        shared by the 3 submanifold layers (they keep the sites) and, through
-        :data:`~sb3_pointcloud.common.sparse_conv.VOXEL_GRID_CACHE`, by encoders given the same points."""
+    def chunk_grids(
+        self, points: th.Tensor
+    ) -> list[tuple[slice, sc.VoxelGrid, list[tuple[sc.KernelMap, sc.VoxelGrid]]]]:
+        """``(sample rows, voxel grid, levels)`` of every chunk of the batch. ``levels`` holds one
+        ``(kernel map, output grid)`` per convolution: for ``"paper_text"`` the one submanifold map of the
+        voxel grid (the 3 layers keep the sites), for ``"paper_code"`` a strided map to a grid half as fine
+        per layer. Built once per chunk and, through
+        :data:`~sb3_pointcloud.common.sparse_conv.VOXEL_GRID_CACHE`, shared by encoders given the same
+        points."""
         b, n, _ = points.shape
         per_chunk = b if points.device.type != "cpu" else max(1, SPARSE_CHUNK_POINTS // max(1, n))
         # grids made under inference_mode hold inference tensors, which autograd outside it refuses
-        params = (self.voxel_size, per_chunk, points.device, th.is_inference_mode_enabled())
+        params = (
+            self.voxel_size,
+            per_chunk,
+            self.arch,
+            len(self.convs),
+            points.device,
+            th.is_inference_mode_enabled(),
+        )
         chunks = sc.VOXEL_GRID_CACHE.lookup(points, params)
         start = chunks[-1][0].stop if chunks else 0
         if start < b:
@@ -346,9 +387,19 @@ class SparseConvExtractor(BaseFeaturesExtractor):
             for a in range(start, b, per_chunk):
                 rows = slice(a, min(a + per_chunk, b))
                 grid = self.voxel_grid(points[rows])
-                chunks.append((rows, grid, sc.build_kernel_map(grid, 3)))
+                chunks.append((rows, grid, self._levels(grid)))
             sc.VOXEL_GRID_CACHE.store(points, params, chunks)
         return chunks
+
+    def _levels(self, grid: sc.VoxelGrid) -> list[tuple[sc.KernelMap, sc.VoxelGrid]]:
+        if self.arch == "paper_text":
+            return [(sc.build_kernel_map(grid, 3), grid)]
+        levels = []
+        for _ in self.convs:
+            coarse = sc.downsample(grid, 2)
+            levels.append((sc.build_strided_kernel_map(grid, coarse, 4, 2), coarse))
+            grid = coarse
+        return levels
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__, any_num_points=True)
@@ -356,18 +407,21 @@ class SparseConvExtractor(BaseFeaturesExtractor):
             return self._spconv_forward(observations)
         with autocast(self.mixed_precision, observations.device):
             pooled = [
-                self._encode_chunk(observations[rows], grid, kmap)
-                for rows, grid, kmap in self.chunk_grids(observations)
+                self._encode_chunk(observations[rows], grid, levels)
+                for rows, grid, levels in self.chunk_grids(observations)
             ]
             return self.head(th.cat(pooled)).float()
 
-    def _encode_chunk(self, points: th.Tensor, grid: sc.VoxelGrid, kmap: sc.KernelMap) -> th.Tensor:
+    def _encode_chunk(
+        self, points: th.Tensor, grid: sc.VoxelGrid, levels: list[tuple[sc.KernelMap, sc.VoxelGrid]]
+    ) -> th.Tensor:
         """Global max-pooled conv features of one chunk of samples, ``(b, conv_dims[-1])``."""
         x = self.pool_voxels(points, grid)
         last = len(self.convs) - 1
         for i, (conv, norm) in enumerate(zip(self.convs, self.norms, strict=True)):
+            kmap, grid = levels[min(i, len(levels) - 1)]
             x = norm(conv(x, kmap))
-            if i < last:
+            if i < last or self.arch == "paper_code":  # the released SparseCNN has a ReLU after every conv
                 x = x.relu_()
         return sc.sample_max(x, grid)
 

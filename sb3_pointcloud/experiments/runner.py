@@ -274,6 +274,12 @@ def run_name(spec: RunSpec) -> str:
     return f"{spec.agent.label} seed {spec.seed}"
 
 
+def omp_threads() -> int | None:
+    """``OMP_NUM_THREADS`` as a positive int, ``None`` where it is unset or not a positive integer."""
+    value = os.environ.get("OMP_NUM_THREADS", "")
+    return int(value) if value.isdigit() and int(value) > 0 else None
+
+
 class Launcher:
     """Where :func:`run_experiment` runs its runs: a strategy object.
 
@@ -306,7 +312,10 @@ class ProcessLauncher(Launcher):
         self.jobs = min(2, os.cpu_count() or 1) if jobs is None else max(1, jobs)
 
     def threads_per_run(self) -> int:
-        return max(1, (os.cpu_count() or 1) // self.jobs)
+        """The CPUs shared out over the jobs, capped by an explicit ``OMP_NUM_THREADS``: two launchers
+        side by side (``--jobs 1`` each, ``OMP_NUM_THREADS=1``) must not both take every core."""
+        threads = max(1, (os.cpu_count() or 1) // self.jobs)
+        return min(threads, omp_threads()) if omp_threads() else threads
 
     def launch(self, specs: Sequence[RunSpec], out: Path, finished: Finished) -> None:
         if self.jobs == 1 or len(specs) <= 1:
@@ -410,7 +419,10 @@ def run_experiment(
             status["reused"].append(name)
         else:
             todo.append(spec)
-    log(f"[{exp.name}] {len(todo)} runs to do, {len(status['skipped'])} done, {len(status['reused'])} reused")
+    log(
+        f"[{exp.name}] {len(todo)} runs to do, {len(status['skipped'])} done, "
+        f"{len(status['reused'])} reused; {threads} torch thread(s) per run"
+    )
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     start = time.perf_counter()
 
