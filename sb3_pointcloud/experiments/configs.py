@@ -92,6 +92,19 @@ DRQ_RGB = reacher3d_agent("DrQ RGB", "rgb", augment=True)
 SPARSECONV = dict(policy_kwargs=REACHER3D_SPARSECONV)
 SAC_SPARSECONV = reacher3d_agent("SAC SparseConv", "pointcloud", augment=False, overrides=SPARSECONV)
 DRQ_SPARSECONV = reacher3d_agent("DrQ SparseConv", "pointcloud", augment=True, overrides=SPARSECONV)
+#: The released code's SparseCNN (issue 26): strided convs [64, 64, 128], voxel mean, on the same 0.75 m voxels
+SPARSECONV_PAPER_CODE = dict(
+    policy_kwargs={
+        **REACHER3D_SPARSECONV,
+        "features_extractor_kwargs": {**REACHER3D_SPARSECONV["features_extractor_kwargs"], "arch": "paper_code"},
+    }
+)
+SAC_SPARSECONV_PAPER_CODE = reacher3d_agent(
+    "SAC SparseConv paper code", "pointcloud", augment=False, overrides=SPARSECONV_PAPER_CODE
+)
+DRQ_SPARSECONV_PAPER_CODE = reacher3d_agent(
+    "DrQ SparseConv paper code", "pointcloud", augment=True, overrides=SPARSECONV_PAPER_CODE
+)
 #: The paper's other 3D augmentation, a z-rotation alone (the DrQ agents above shift)
 ROTATE = dict(augmentations="rotate")
 DRQ_POINTNET_ROTATE = reacher3d_agent("DrQ PointNet rotate", "pointcloud", augment=True, overrides=ROTATE)
@@ -461,7 +474,8 @@ def _experiments() -> dict[str, ExperimentConfig]:
         ExperimentConfig(
             name="augmentation",
             description="PointNet and SparseConvNet without 3D augmentation, with the random shift and "
-            "with the z-rotation, each alone as in the paper (Sec. 4.2, Fig. 6).",
+            "with the z-rotation, each alone as in the paper (Sec. 4.2, Fig. 6); SparseConvNet also as the "
+            "paper's code built it (strided convolutions).",
             agents=[
                 SAC_POINTNET,
                 DRQ_POINTNET,
@@ -469,6 +483,8 @@ def _experiments() -> dict[str, ExperimentConfig]:
                 SAC_SPARSECONV,
                 DRQ_SPARSECONV,
                 DRQ_SPARSECONV_ROTATE,
+                SAC_SPARSECONV_PAPER_CODE,
+                DRQ_SPARSECONV_PAPER_CODE,
             ],
             timesteps=REACHER3D_TIMESTEPS,
             extra=reference,
