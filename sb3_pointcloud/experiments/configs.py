@@ -92,11 +92,14 @@ DRQ_RGB = reacher3d_agent("DrQ RGB", "rgb", augment=True)
 SPARSECONV = dict(policy_kwargs=REACHER3D_SPARSECONV)
 SAC_SPARSECONV = reacher3d_agent("SAC SparseConv", "pointcloud", augment=False, overrides=SPARSECONV)
 DRQ_SPARSECONV = reacher3d_agent("DrQ SparseConv", "pointcloud", augment=True, overrides=SPARSECONV)
-#: The released code's SparseCNN (issue 26): strided convs [64, 64, 128], voxel mean, on the same 0.75 m voxels
+#: The released code's SparseCNN (issue 26): strided convs [64, 64, 128], voxel mean; the same 0.75 m voxels
 SPARSECONV_PAPER_CODE = dict(
     policy_kwargs={
         **REACHER3D_SPARSECONV,
-        "features_extractor_kwargs": {**REACHER3D_SPARSECONV["features_extractor_kwargs"], "arch": "paper_code"},
+        "features_extractor_kwargs": {
+            **REACHER3D_SPARSECONV["features_extractor_kwargs"],
+            "arch": "paper_code",
+        },
     }
 )
 SAC_SPARSECONV_PAPER_CODE = reacher3d_agent(
