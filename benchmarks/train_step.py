@@ -3,20 +3,27 @@
 Paper: "On the Efficacy of 3D Point Cloud Reinforcement Learning", https://arxiv.org/abs/2306.06799
 
 Defaults follow the paper (batch 256, K = M = 2) with 1024-point xyz+rgb clouds and 84x84x9 images
-(3 stacked RGB frames). DrQ-PointNet is timed in fp32 and with its encoder in bf16
-(``mixed_precision="bf16"``) in the same run, and both again with the no-autograd passes over all points
-compiled (``compile_passes=True``: ``torch.compile`` fuses LayerNorm, ReLU, casts and the max-pool; the
-first step, which compiles, is reported apart). The roofline is the FLOPs of one DrQ-PointNet step (counted
-with ``torch.utils.flop_counter``, forward + backward) divided by the measured rate of a large square
-matmul on the same device, in the faster of fp32 and bf16; the ratio "step / roofline" says how far the
-step is from matmul-bound (goal: <= 2).
-The FLOPs are those of the plain algorithm (``PointNetExtractor(fused_pool=False)``: autograd through the
-per-point features of every point, then ``amax``); the default ``fused_pool`` backpropagates only through
-the points that win the max-pool and so executes fewer, and the ratio against those is printed too.
+(3 stacked RGB frames). Every line is printed as soon as it is measured.
+
+- DrQ-PointNet in fp32 and, where bf16 runs natively (CUDA, or a CPU with AMX / AVX512-BF16; ``--bf16`` /
+  ``--no-bf16`` override), with its encoder in bf16 (``mixed_precision="bf16"``), timed in turn, and again
+  with the no-autograd passes over all points compiled (``compile_passes=True``: ``torch.compile`` fuses
+  LayerNorm, ReLU, casts and the max-pool; the first step, which compiles, is reported apart). On a CPU
+  without bf16 units bf16 is emulated and many times slower, and ``mixed_precision="auto"`` never picks it.
+- The roofline: the FLOPs of one DrQ-PointNet step (counted with ``torch.utils.flop_counter``, forward +
+  backward) divided by the measured rate of a large square matmul on the same device, in the faster dtype;
+  "step / roofline" says how far the step is from matmul-bound (goal: <= 2). Those FLOPs are the plain
+  algorithm's (``PointNetExtractor(fused_pool=False)``: autograd through the per-point features of every
+  point, then ``amax``); the default ``fused_pool`` backpropagates only through the points that win the
+  max-pool and so executes fewer, and the ratio against those is printed too.
+- DrQ-SparseConv with the paper text's network (submanifold convs) and the paper code's
+  (``arch="paper_code"``, strided convs), each against DrQ-PointNet in the same dtype, with the paper code's
+  FLOPs against PointNet's executed ones.
+- SB3's SAC ``CnnPolicy`` on the images.
 
 Usage::
 
-    python benchmarks/train_step.py                       # paper sizes (slow on CPU)
+    python benchmarks/train_step.py --threads 2 --steps 2 --warmup 1   # paper sizes, < 5 min on 2 AVX2 cores
     python benchmarks/train_step.py --batch-size 32 --steps 3 --skip-sparse   # quick CPU check
 """
 
@@ -26,6 +33,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -36,6 +44,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 from torch.utils.flop_counter import FlopCounterMode
 
+from sb3_pointcloud.common.precision import cpu_has_bf16_units
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
@@ -134,7 +143,63 @@ def matmul_rate(device: th.device, n: int = 2048, reps: int = 3, dtype: th.dtype
     return 2 * n**3 * reps / (time.perf_counter() - t)
 
 
-def main() -> None:
+def report(name: str, seconds: float | None, note: str = "") -> None:
+    """One result line, printed (and flushed) as soon as it is measured."""
+    value = f"{seconds * 1e3:>10.1f}" if seconds is not None else f"{'':>10}"
+    print(f"{name:<38}{value}  {note}", flush=True)
+
+
+class Models:
+    """Builds the benchmark's models, each with a replay buffer of ``2 * batch`` random transitions."""
+
+    def __init__(self, args: argparse.Namespace, device: th.device):
+        self.args, self.batch = args, args.batch_size
+        self.common = dict(
+            buffer_size=2 * self.batch, batch_size=self.batch, seed=0, device=device, learning_starts=0
+        )
+        self.cloud_space = PointCloudBox(
+            PointCloudLayout(("x", "y", "z", "r", "g", "b"), args.points), low=-10, high=10
+        )
+
+    def drq(self, policy_kwargs: dict) -> DrQ:
+        model = DrQ(
+            "PointCloudPolicy",
+            _SpaceEnv(self.cloud_space),
+            K=2,
+            M=2,
+            policy_kwargs=policy_kwargs,
+            **self.common,
+        )
+        fill_buffer(model, 2 * self.batch, lambda rng: synthetic_cloud(rng, self.args.points))
+        return model
+
+    def pointnet(self, fused: bool, mixed_precision: str | None = None, compile_passes: bool = False) -> DrQ:
+        extractor_kwargs = dict(fused_pool=fused, compile_passes=compile_passes)
+        return self.drq(dict(features_extractor_kwargs=extractor_kwargs, mixed_precision=mixed_precision))
+
+    def sparse(self, arch: str, mixed_precision: str | None = None, fused_kernel: bool | None = None) -> DrQ:
+        """DrQ-SparseConv; ``fused_kernel=False`` runs the convolutions' GEMMs as PyTorch matmuls (forward and
+        the hand-written backward), which the flop counter sees (the compiled kernel's are hidden from it);
+        the pairs and GEMM shapes are the same either way."""
+        extractor_kwargs = dict(voxel_size=self.args.voxel_size, arch=arch, fused_kernel=fused_kernel)
+        return self.drq(
+            dict(
+                features_extractor_class="sparseconv",
+                features_extractor_kwargs=extractor_kwargs,
+                mixed_precision=mixed_precision,
+            )
+        )
+
+    def cnn(self) -> SAC:
+        s = self.args.image_size
+        image_space = spaces.Box(0, 255, (s, s, 3 * self.args.frames), np.uint8)
+        model = SAC("CnnPolicy", _SpaceEnv(image_space), **self.common)
+        shape = model.observation_space.shape  # transposed to channels-first by SB3
+        fill_buffer(model, 2 * self.batch, lambda rng: rng.integers(0, 256, shape, dtype=np.uint8))
+        return model
+
+
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -150,120 +215,126 @@ def main() -> None:
     parser.add_argument(
         "--rate-size", type=int, default=2048, help="n of the n x n matmuls whose rates set the roofline"
     )
+    parser.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also time the bf16 variants (default: on CUDA and on CPUs with bf16 matrix units, AMX / "
+        "AVX512-BF16; elsewhere bf16 is emulated, many times slower, and mixed_precision='auto' never "
+        "picks it)",
+    )
     parser.add_argument("--skip-sparse", action="store_true")
     parser.add_argument("--skip-cnn", action="store_true")
     parser.add_argument("--skip-reference", action="store_true", help="do not time the unfused PointNet")
     parser.add_argument("--skip-compile", action="store_true", help="do not time compile_passes=True")
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def time_pointnet(models: Models, dtypes: Sequence[str | None], skip_compile: bool) -> dict[str, Any]:
+    """The optimised PointNet (sparse max-pool gradient) in each dtype, eager and with compiled passes, timed
+    in turn (interleaved: a shared machine slows them alike); printed once all are timed. Returns the
+    eager step per dtype (``"fp32"`` / ``"bf16"``), the compiled ones and the executed FLOPs."""
+    args, b = models.args, models.batch
+    fp32 = models.pointnet(fused=True)
+    executed_flops = step_flops(fp32, b)
+    runs = [(fp32, "DrQ-PointNet (K=M=2)", None)]
+    runs += [(models.pointnet(True, d), "DrQ-PointNet, bf16 encoder", None) for d in dtypes if d]
+    if not skip_compile:
+        for d in reversed(dtypes):  # the first step of a compiled model compiles its passes
+            model = models.pointnet(fused=True, mixed_precision=d, compile_passes=True)
+            runs.append((model, f"DrQ-PointNet, {d or 'fp32'}, compiled", time_steps(model, b, 1, 0)))
+    timings = time_interleaved([m for m, _, _ in runs], b, args.steps, args.warmup)
+    eager: dict[str, float] = {}
+    compiled: dict[str, float] = {}
+    for (_, name, first), t in zip(runs, timings, strict=True):
+        dtype = "bf16" if "bf16" in name else "fp32"
+        if first is None and dtype == "fp32":
+            eager[dtype] = t
+            report(name, t, f"executes {executed_flops / 1e9:.1f} GFLOP")
+            continue
+        note = f"{eager['fp32'] / t:.2f}x fp32's speed"
+        if first is not None:
+            compiled[dtype] = t
+            note += f"; first step {first:.1f} s (compiles)"
+        else:
+            eager[dtype] = t
+        report(name, t, note)
+    return dict(eager=eager, compiled=compiled, executed_flops=executed_flops)
+
+
+def report_roofline(models: Models, pointnet: dict[str, Any], fastest_rate: float, skip_reference: bool):
+    """The dense (unfused) PointNet's FLOPs, its time unless skipped, and the step against the roofline."""
+    args, b = models.args, models.batch
+    reference = models.pointnet(fused=False)
+    flops = step_flops(reference, b)  # the dense algorithm's FLOPs: what the roofline is measured against
+    if skip_reference:
+        report("DrQ-PointNet, unfused reference", None, f"{flops / 1e9:.1f} GFLOP (dense), not timed")
+    else:
+        t_reference = time_steps(reference, b, args.steps, args.warmup)
+        report("DrQ-PointNet, unfused reference", t_reference, f"{flops / 1e9:.1f} GFLOP (dense)")
+    roofline = flops / fastest_rate
+    report("PointNet roofline", roofline, "ms = dense step FLOPs / fastest matmul rate")
+    best = min(*pointnet["eager"].values(), *pointnet["compiled"].values())
+    report("DrQ-PointNet step / roofline", None, f"{best / roofline:.2f} (fastest variant; goal <= 2)")
+    executed = best * fastest_rate / pointnet["executed_flops"]
+    report("  same, executed FLOPs", None, f"{executed:.2f} (step / (executed FLOPs / rate))")
+    if len(pointnet["compiled"]) == 2:
+        ratio = pointnet["compiled"]["fp32"] / pointnet["compiled"]["bf16"]
+        report("bf16 / fp32, both compiled", None, f"{ratio:.2f}x (speed-up of bf16 alone)")
+
+
+def time_sparse(models: Models, pointnet: dict[str, Any]) -> None:
+    """DrQ-SparseConv, the paper text's network and the paper code's (strided), each against DrQ-PointNet in
+    the same dtype (issue 26's goal: the paper code's <= 3x in fp32), with the paper code's FLOPs."""
+    args, b = models.args, models.batch
+    for dtype, t_pointnet in pointnet["eager"].items():
+        mixed_precision = None if dtype == "fp32" else dtype
+        for arch in ("paper_text", "paper_code"):
+            sparse = models.sparse(arch, mixed_precision)
+            t_sparse = time_steps(sparse, b, args.steps, args.warmup)
+            del sparse
+            name = "DrQ-SparseConv" + (" (paper code)" if arch == "paper_code" else " (K=M=2)")
+            name += ", bf16 encoder" if mixed_precision else ""
+            note = f"voxel {args.voxel_size} m, {t_sparse / t_pointnet:.2f}x DrQ-PointNet in {dtype}"
+            if arch == "paper_code" and mixed_precision is None:
+                flops = step_flops(models.sparse(arch, fused_kernel=False), b)
+                ratio = flops / pointnet["executed_flops"]
+                note += f"; {flops / 1e9:.1f} GFLOP, {ratio:.2f}x DrQ-PointNet's executed"
+            report(name, t_sparse, note)
+
+
+def main() -> None:
+    args = parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
     device = th.device(
         "cuda" if args.device == "auto" and th.cuda.is_available() else args.device.replace("auto", "cpu")
     )
-    b = args.batch_size
-    buffer_size = 2 * b
-    common = dict(buffer_size=buffer_size, batch_size=b, seed=0, device=device, learning_starts=0)
-
-    cloud_space = PointCloudBox(
-        PointCloudLayout(("x", "y", "z", "r", "g", "b"), args.points), low=-10, high=10
+    with_bf16 = args.bf16 if args.bf16 is not None else device.type == "cuda" or cpu_has_bf16_units()
+    models = Models(args, device)
+    print(
+        f"device={device} threads={th.get_num_threads()} batch={args.batch_size} points={args.points} "
+        f"steps={args.steps} bf16={'yes' if with_bf16 else 'no (no bf16 units; --bf16 to force)'}",
+        flush=True,
     )
-    rows: list[tuple[str, float, str]] = []
-
-    def cloud(rng):
-        return synthetic_cloud(rng, args.points)
-
-    def drq_pointnet(fused: bool, mixed_precision: str | None = None, compile_passes: bool = False) -> DrQ:
-        extractor_kwargs = dict(fused_pool=fused, compile_passes=compile_passes)
-        kwargs = dict(features_extractor_kwargs=extractor_kwargs, mixed_precision=mixed_precision)
-        model = DrQ("PointCloudPolicy", _SpaceEnv(cloud_space), K=2, M=2, policy_kwargs=kwargs, **common)
-        fill_buffer(model, buffer_size, cloud)
-        return model
-
-    # Optimised PointNet (sparse max-pool gradient) in fp32 and bf16, eager and with compiled passes,
-    # timed in turn (interleaved); then the plain reference for the FLOPs
-    pointnet = drq_pointnet(fused=True)
-    # the machine may be shared: bracket the timings, keep the best rates
-    rate_before = matmul_rate(device, args.rate_size)
-    rate16_before = matmul_rate(device, args.rate_size, dtype=th.bfloat16)
-    executed_flops = step_flops(pointnet, b)
-    models = [pointnet, drq_pointnet(fused=True, mixed_precision="bf16")]
-    compile_dtypes: tuple[str | None, ...] = () if args.skip_compile else ("bf16", None)
-    first_steps = []  # the first step of a compiled model compiles its passes
-    for mixed_precision in compile_dtypes:
-        models.append(drq_pointnet(fused=True, mixed_precision=mixed_precision, compile_passes=True))
-        first_steps.append(time_steps(models[-1], b, 1, 0))
-    t_pointnet, t_pointnet16, *t_compiled_steps = time_interleaved(models, b, args.steps, args.warmup)
-    del models, pointnet
-    # dtype -> (first step incl. compiling, step)
-    compiled = dict(zip(compile_dtypes, zip(first_steps, t_compiled_steps, strict=True), strict=True))
-    rate = max(rate_before, matmul_rate(device, args.rate_size))
-    rate16 = max(rate16_before, matmul_rate(device, args.rate_size, dtype=th.bfloat16))
-    reference = drq_pointnet(fused=False)
-    flops = step_flops(reference, b)  # the dense algorithm's FLOPs: what the roofline is measured against
-    t_reference = (
-        time_steps(reference, b, args.steps, args.warmup) if not args.skip_reference else float("nan")
-    )
-    del reference
-    fastest = max(rate, rate16)
-    roofline = flops / fastest
-    rows.append(("DrQ-PointNet (K=M=2)", t_pointnet, f"executes {executed_flops / 1e9:.1f} GFLOP"))
-    rows.append(
-        ("DrQ-PointNet, bf16 encoder", t_pointnet16, f"{t_pointnet / t_pointnet16:.2f}x fp32's speed")
-    )
-    for mixed_precision, (first, t_compiled) in compiled.items():
-        name = "DrQ-PointNet, bf16, compiled" if mixed_precision else "DrQ-PointNet, fp32, compiled"
-        note = f"{t_pointnet / t_compiled:.2f}x fp32's speed; first step {first:.1f} s (compiles)"
-        rows.append((name, t_compiled, note))
-    rows.append(("DrQ-PointNet, unfused reference", t_reference, f"{flops / 1e9:.1f} GFLOP (dense)"))
-
+    print(f"{'model':<38}{'ms/step':>10}  notes", flush=True)
+    rate = matmul_rate(device, args.rate_size)
+    report("matmul rate fp32", None, f"{rate / 1e9:.1f} GFLOP/s ({args.rate_size}^2)")
+    rate16 = 0.0
+    if with_bf16:
+        rate16 = matmul_rate(device, args.rate_size, dtype=th.bfloat16)
+        report("matmul rate bf16", None, f"{rate16 / 1e9:.1f} GFLOP/s, {rate16 / rate:.1f}x fp32")
+    dtypes = (None, "bf16") if with_bf16 else (None,)
+    pointnet = time_pointnet(models, dtypes, args.skip_compile)
+    report_roofline(models, pointnet, max(rate, rate16), args.skip_reference)
     if not args.skip_sparse:
-        # DrQ-SparseConv in fp32 and in bf16, each against DrQ-PointNet in the same dtype (goal: <= 3x)
-        for mixed_precision, t_same_dtype in ((None, t_pointnet), ("bf16", t_pointnet16)):
-            sparse = DrQ(
-                "PointCloudPolicy",
-                _SpaceEnv(cloud_space),
-                K=2,
-                M=2,
-                policy_kwargs=dict(
-                    features_extractor_class="sparseconv",
-                    features_extractor_kwargs=dict(voxel_size=args.voxel_size),
-                    mixed_precision=mixed_precision,
-                ),
-                **common,
-            )
-            fill_buffer(sparse, buffer_size, cloud)
-            t_sparse = time_steps(sparse, b, args.steps, args.warmup)
-            name = "DrQ-SparseConv (K=M=2)" if mixed_precision is None else "DrQ-SparseConv, bf16 encoder"
-            note = f"voxel {args.voxel_size} m, {t_sparse / t_same_dtype:.2f}x DrQ-PointNet in the same dtype"
-            rows.append((name, t_sparse, note))
-            del sparse
-
+        time_sparse(models, pointnet)
     if not args.skip_cnn:
         s = args.image_size
-        image_space = spaces.Box(0, 255, (s, s, 3 * args.frames), np.uint8)
-        cnn = SAC("CnnPolicy", _SpaceEnv(image_space), **common)
-        shape = cnn.observation_space.shape  # transposed to channels-first by SB3
-        fill_buffer(cnn, buffer_size, lambda rng: rng.integers(0, 256, shape, dtype=np.uint8))
-        rows.append(
-            (f"SB3 SAC CnnPolicy {s}x{s}x{3 * args.frames}", time_steps(cnn, b, args.steps, args.warmup), "")
+        report(
+            f"SB3 SAC CnnPolicy {s}x{s}x{3 * args.frames}",
+            time_steps(models.cnn(), models.batch, args.steps, args.warmup),
         )
-        del cnn
-
-    print(f"device={device} threads={th.get_num_threads()} batch={b} points={args.points} steps={args.steps}")
-    print(f"{'model':<34}{'ms/step':>10}  notes")
-    for name, t, note in rows:
-        print(f"{name:<34}{t * 1e3:>10.1f}  {note}")
-    square = f"{args.rate_size}^2"
-    print(f"{'matmul rate fp32':<34}{rate / 1e9:>10.1f}  GFLOP/s ({square})")
-    print(f"{'matmul rate bf16':<34}{rate16 / 1e9:>10.1f}  GFLOP/s ({square}), {rate16 / rate:.1f}x fp32")
-    print(f"{'PointNet roofline':<34}{roofline * 1e3:>10.1f}  ms = dense step FLOPs / fastest matmul rate")
-    if len(compiled) == 2:
-        ratio = compiled[None][1] / compiled["bf16"][1]
-        print(f"{'bf16 / fp32, both compiled':<34}{ratio:>10.2f}  x (speed-up of bf16 alone)")
-    best = min(t_pointnet, t_pointnet16, *(t for _, t in compiled.values()))
-    print(f"{'DrQ-PointNet step / roofline':<34}{best / roofline:>10.2f}  (fastest dtype; goal <= 2)")
-    executed = best * fastest / executed_flops
-    print(f"{'  same, executed FLOPs':<34}{executed:>10.2f}  (step / (executed FLOPs / fastest rate))")
 
 
 if __name__ == "__main__":

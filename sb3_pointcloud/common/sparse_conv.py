@@ -210,24 +210,40 @@ def build_strided_kernel_map(
     output ``j`` reads the input voxels ``c = stride * j + d`` for the offsets ``d`` of
     :func:`strided_offsets`, i.e. a dense ``conv3d(stride=stride, padding=kernel_size // 2 - 1)`` evaluated
     at the occupied coarse cells (for ``k = 4, s = 2``: inputs ``2j - 1 ... 2j + 2``, as torchsparse reads
-    them). Every input voxel is tried against the offsets of its parity only (``(c - d) % stride == 0``),
-    and the candidate cells are looked up by binary search in the coarse keys. Within an offset, inputs and
-    outputs occur at most once and increase, as in :func:`build_kernel_map`."""
+    them). Each input voxel is tried only against the offsets of its residue (``d = c mod stride`` per axis:
+    8 of the 64 for ``k = 4, s = 2``), and the candidate cells are looked up by binary search in the coarse
+    keys. Within an offset, inputs and outputs occur at most once and increase, as in
+    :func:`build_kernel_map`."""
     device = fine.keys.device
-    offsets = th.tensor(strided_offsets(kernel_size), device=device)  # (K, 3)
-    shifted = (fine.coords + fine.origin)[None] - offsets[:, None]  # c - d, (K, V_in, 3)
-    cells = th.div(shifted, stride, rounding_mode="floor") - coarse.origin  # in the coarse grid's frame
+    axis = [d for d, _, _ in strided_offsets(kernel_size)[:: kernel_size**2]]  # offsets along one axis
+    # the offsets of each residue r = c mod stride along an axis, padded with an invalid marker
+    per_residue = [[d for d in axis if (d - r) % stride == 0] for r in range(stride)]
+    width = max(len(ds) for ds in per_residue)
+    invalid = axis[0] - 1
+    table = th.tensor([ds + [invalid] * (width - len(ds)) for ds in per_residue], device=device)
+    c = fine.coords + fine.origin  # input coordinates, (V, 3)
+    d = table[th.remainder(c, stride)]  # candidate offsets per axis, (V, 3, width)
+    # every combination of the three axes' candidates: (V, width^3, 3)
+    combos = th.stack(th.meshgrid(*(th.arange(width, device=device),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    d = th.stack([d[:, a, combos[:, a]] for a in range(3)], dim=-1).reshape(-1, 3)  # (V * width^3, 3)
+    n_combos = combos.shape[0]
+    in_idx = th.arange(c.shape[0], device=device).repeat_interleave(n_combos)
+    cells = th.div(c.repeat_interleave(n_combos, dim=0) - d, stride, rounding_mode="floor")
+    j = cells - coarse.origin  # the candidate cell in the coarse grid's frame
     lo, hi = coarse.coords.min(dim=0).values, coarse.coords.max(dim=0).values
-    ok = ((shifted % stride == 0) & (cells >= lo) & (cells <= hi)).all(dim=2)
-    offset_id, in_idx = ok.nonzero(as_tuple=True)  # grouped by offset, inputs increasing within one
-    j = cells[offset_id, in_idx]
+    # one mask at the end: a real offset, a cell inside the coarse grid (so its key is unique), occupied
+    valid = ((d != invalid) & (j >= lo) & (j <= hi)).all(dim=1)
     s_x, s_y, s_z = coarse.strides
     s_b = s_x * (int(hi[0]) + 2)  # voxelize's batch stride: x extent (max + 2) times s_x
-    query = fine.batch_index[in_idx] * s_b + j[:, 0] * s_x + j[:, 1] * s_y + j[:, 2] * s_z
+    query = fine.batch_index.repeat_interleave(n_combos) * s_b + j[:, 0] * s_x + j[:, 1] * s_y + j[:, 2] * s_z
     pos = th.searchsorted(coarse.keys, query).clamp_(max=coarse.num_voxels - 1)
-    found = coarse.keys[pos] == query
-    offset_id, in_idx, out_idx = offset_id[found], in_idx[found], pos[found]
-    counts = th.bincount(offset_id, minlength=offsets.shape[0]).tolist()
+    found = (valid & (coarse.keys[pos] == query)).nonzero().squeeze(1)
+    d = d[found] - axis[0]
+    offset_id = (d[:, 0] * kernel_size + d[:, 1]) * kernel_size + d[:, 2]
+    order = th.argsort(offset_id, stable=True)  # grouped by offset, inputs still increasing within one
+    found = found[order]
+    offset_id, in_idx, out_idx = offset_id[order], in_idx[found], pos[found]
+    counts = th.bincount(offset_id, minlength=len(axis) ** 3).tolist()
     return KernelMap(in_idx, out_idx, counts, None, coarse.num_voxels)
 
 
