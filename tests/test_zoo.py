@@ -264,6 +264,32 @@ def test_shipped_drq_pc_file_trains_the_velocity_task_with_late_fusion(tmp_path:
     assert extractor.layout.frame_stack == 2
 
 
+def test_shipped_sparseconv_file_trains_reacher3d_with_the_paper_code_network(tmp_path: Path) -> None:
+    """``python -m rl_zoo3.train --algo drq_pc --env sb3_pointcloud/Reacher3D-v0 --conf-file
+    zoo_hyperparams/drq_pc_sparseconv.yml``: the saved agent encodes with the released strided SparseCNN."""
+    from sb3_pointcloud import DrQ
+    from sb3_pointcloud.common.sparse_conv import StridedConv3d
+    from sb3_pointcloud.common.torch_layers import SparseConvExtractor
+
+    conf = ROOT / "zoo_hyperparams" / "drq_pc_sparseconv.yml"
+    env_id = "sb3_pointcloud/Reacher3D-v0"
+    args = ["-m", "rl_zoo3.train", "--algo", "drq_pc", "--env", env_id, "--conf-file", str(conf)]
+    params = ["-params", "learning_starts:16", "batch_size:8", "policy_kwargs:" + TINY_SPARSE_POLICY]
+    out = _run([*args, "-n", "24", "--eval-freq", "-1", "-f", "logs", *params], tmp_path, timeout=300)
+    assert "Saving to logs/drq_pc/sb3_pointcloud-Reacher3D-v0_1" in out
+    model = DrQ.load(tmp_path / "logs/drq_pc/sb3_pointcloud-Reacher3D-v0_1/sb3_pointcloud-Reacher3D-v0.zip")
+    extractor = model.policy.actor.features_extractor
+    assert isinstance(extractor, SparseConvExtractor) and extractor.arch == "paper_code"
+    assert all(isinstance(conv, StridedConv3d) for conv in extractor.convs)
+
+
+#: the zoo entry's network with small heads (the test times the command, not the paper's 1024 x 1024 MLPs)
+TINY_SPARSE_POLICY = (
+    "dict(features_extractor_class='sparseconv', features_extractor_kwargs=dict(arch='paper_code', "
+    "features_dim=128, voxel_size=0.75), net_arch=[32, 32])"
+)
+
+
 def test_explicit_entry_without_hook(zoo_dir: Path) -> None:
     """``python -m sb3_pointcloud.zoo train`` registers by itself (hook disabled)."""
     out = _run(

@@ -189,7 +189,7 @@ def strided_offsets(kernel_size: int = 4) -> list[tuple[int, int, int]]:
     if kernel_size < 1:
         raise ValueError(f"kernel_size must be positive, got {kernel_size}")
     axis = range(-(kernel_size // 2) + 1, kernel_size // 2 + 1)
-    return list(itertools.product(axis, repeat=3))
+    return [(dx, dy, dz) for dx, dy, dz in itertools.product(axis, repeat=3)]
 
 
 def downsample(grid: VoxelGrid, stride: int = 2) -> VoxelGrid:

@@ -97,6 +97,35 @@ class PointCloud:
         )
 
 
+def points_cloud(
+    xyz: np.ndarray,
+    rgb: np.ndarray | None = None,
+    segmentation: np.ndarray | None = None,
+    sensor_position: Sequence[float] = (0.0, 0.0, 0.0),
+) -> PointCloud:
+    """A :class:`PointCloud` from points that no camera of this package lifted (a LiDAR, another simulator,
+    an env that returns points): every point in :data:`DEFAULT_GROUP`, seen from ``sensor_position``
+    (what :class:`DistanceClip` and ``frame="camera_xy"`` measure from).
+
+    :param xyz: ``(M, 3)`` world coordinates.
+    :param rgb: ``(M, 3)`` colours in [0, 1], or ``None`` (zeros).
+    :param segmentation: ``(M,)`` integer labels, or ``None``.
+    :param sensor_position: the sensor's centre in the world frame.
+    """
+    xyz = np.asarray(xyz, dtype=np.float32).reshape(-1, 3)
+    n = len(xyz)
+    colours = np.zeros((n, 3), np.float32) if rgb is None else np.asarray(rgb, dtype=np.float32)
+    return PointCloud(
+        xyz=xyz,
+        rgb=colours,
+        groups=np.zeros(n, dtype=np.int64),
+        group_names=[DEFAULT_GROUP],
+        camera_index=np.zeros(n, dtype=np.int64),
+        camera_positions=np.asarray(sensor_position, dtype=np.float64).reshape(1, 3),
+        segmentation=None if segmentation is None else np.asarray(segmentation).reshape(-1),
+    )
+
+
 @dataclass
 class DistanceClip:
     """Drop points farther than ``max_distance`` (Euclidean, metres) from the camera that saw them
@@ -323,8 +352,23 @@ class PointCloudProcessor:
             cloud = step(cloud)
         return cloud
 
+    def filter_points(self, cloud: PointCloud) -> PointCloud:
+        """Apply every step to a cloud this processor did not lift (:func:`points_cloud`): a leading
+        :class:`DistanceClip` too, which :meth:`filter` runs inside the lift."""
+        for step in self.steps:
+            cloud = step(cloud)
+        return cloud
+
     def __call__(self, frames: Sequence[CameraFrame], rng: np.random.Generator) -> ProcessedCloud:
-        cloud = self.filter(frames)
+        return self.sample(self.filter(frames), rng)
+
+    def process_points(self, cloud: PointCloud, rng: np.random.Generator) -> ProcessedCloud:
+        """A variable-size cloud from elsewhere (:func:`points_cloud`) to the fixed-size layout: the steps,
+        then the per-group sampling (padding by repetition)."""
+        return self.sample(self.filter_points(cloud), rng)
+
+    def sample(self, cloud: PointCloud, rng: np.random.Generator) -> ProcessedCloud:
+        """Draw the fixed-size sample of a filtered cloud and write it in the processor's layout."""
         index = self.sampler.indices(cloud, rng)
         points = np.zeros(self.layout.shape, dtype=np.float32)
         groups = np.full(self.num_points, -1, dtype=np.int64)

@@ -52,13 +52,7 @@ class PointCloudObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # Recorded so that env.spec can rebuild a wrapped env (Gymnasium's checker, env.spec.make()).
         gym.utils.RecordConstructorArgs.__init__(self, processor=processor, include_state=include_state)
         super().__init__(env)
-        try:
-            self._render_frames = env.get_wrapper_attr("render_camera_frames")
-        except AttributeError as error:
-            raise TypeError(
-                f"{env} does not provide render_camera_frames(); see sb3_pointcloud.common.wrappers."
-                "CameraFrameSource for the protocol a point-cloud env must implement"
-            ) from error
+        self._render_frames = self._frame_source(env)
         self.processor = processor
         self.include_state = include_state
         points_space = PointCloudBox(processor.layout)
@@ -82,6 +76,17 @@ class PointCloudObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     @property
     def channel_names(self) -> tuple[str, ...]:
         return self.layout.channel_names
+
+    def _frame_source(self, env: gym.Env) -> Any:
+        """The env's ``render_camera_frames`` (subclasses that read their frames elsewhere override it)."""
+        try:
+            return env.get_wrapper_attr("render_camera_frames")
+        except AttributeError as error:
+            raise TypeError(
+                f"{env} does not provide render_camera_frames(); see sb3_pointcloud.common.wrappers."
+                "CameraFrameSource for the protocol a point-cloud env must implement, or DepthToPointCloud / "
+                "RawPointCloud for envs that return depth images or points"
+            ) from error
 
     def _process(self, frames: list[CameraFrame], info: dict) -> ProcessedCloud:
         """Post-process one instant's frames; keeps the cloud and reports its counts in ``info``."""
