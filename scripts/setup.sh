@@ -33,7 +33,7 @@ fi
 # shellcheck disable=SC1091
 . "$VENV/bin/activate"
 
-EXTRAS="dmc,zoo,cluster,extra,tests,docs"
+EXTRAS="dmc,pybullet,zoo,cluster,extra,tests,docs"
 if [ "${SB3PC_MANISKILL:-0}" = "1" ]; then EXTRAS="$EXTRAS,maniskill"; fi
 # One stamp per extras set, so alternating the two commands does not reinstall each time.
 STAMP="$VENV/.sb3pc-installed-${EXTRAS//,/-}"

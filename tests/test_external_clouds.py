@@ -15,7 +15,7 @@ from hypothesis.extra import numpy as hnp
 from sb3_pointcloud.common.wrappers import DepthCamera, DepthToPointCloud, PointCloudFrameStack, RawPointCloud
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.envs.mujoco_scene import MujocoCameraFrames
-from sb3_pointcloud.pointcloud import GroupSampler, PointCloudProcessor
+from sb3_pointcloud.pointcloud import GroupSampler, PointCloudProcessor, SegmentationGroups
 
 NEAR, FAR = 0.05, 100.0
 
@@ -289,3 +289,78 @@ def test_drq_learns_200_steps_saves_and_loads(wrapper, tmp_path):
     model.learn(200)
     assert model.logger.name_to_value["train/n_updates"] == 100
     check_fresh_process_load({wrapper: model}, tmp_path, "sb3_pointcloud.drq", "DrQ")
+
+
+# --- a real non-MuJoCo simulator: PyBullet's TinyRenderer through DepthToPointCloud ---------------------
+
+
+class PyBulletScene(gym.Env):
+    """A 5 cm cube at (0.1, -0.05) on PyBullet's plane, seen by one oblique camera: the observation is what
+    ``getCameraImage`` returns (OpenGL depth buffer, colours, body ids)."""
+
+    def __init__(self, size: int = 96):
+        self.p = pytest.importorskip(
+            "pybullet", reason="pybullet is an extra: pip install sb3_pointcloud[pybullet]"
+        )
+        import pybullet_data
+
+        self.client = self.p.connect(self.p.DIRECT)
+        self.p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        self.p.loadURDF("plane.urdf", physicsClientId=self.client)
+        self.p.loadURDF(
+            "cube_small.urdf", [0.1, -0.05, 0.025], useFixedBase=True, physicsClientId=self.client
+        )
+        self.size = size
+        self.view = self.p.computeViewMatrix([0.4, -0.6, 0.5], [0.1, -0.05, 0.0], [0, 0, 1])
+        self.proj = self.p.computeProjectionMatrixFOV(fov=50, aspect=1.0, nearVal=0.1, farVal=3.0)
+        s = size
+        self.observation_space = spaces.Dict(
+            {
+                "depth": spaces.Box(0, 1, (s, s), np.float32),
+                "rgb": spaces.Box(0, 255, (s, s, 3), np.uint8),
+                "label": spaces.Box(-1, 2**24, (s, s), np.int32),
+            }
+        )
+        self.action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def _obs(self):
+        s = self.size
+        _, _, rgba, depth, label = self.p.getCameraImage(
+            s, s, self.view, self.proj, renderer=self.p.ER_TINY_RENDERER, physicsClientId=self.client
+        )
+        return {
+            "depth": np.asarray(depth, np.float32).reshape(s, s),
+            "rgb": np.asarray(rgba, np.uint8).reshape(s, s, 4)[..., :3],
+            "label": np.asarray(label, np.int32).reshape(s, s),
+        }
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self._obs(), {}
+
+    def step(self, action):
+        return self._obs(), 0.0, False, False, {}
+
+
+def test_pybullet_depth_buffer_lifts_onto_the_scene():
+    """opengl_camera's intrinsics, pose and depth-buffer linearisation, with the TinyRenderer's sample
+    offset, put PyBullet's plane at z = 0 and the cube's points on the cube, within 1 mm."""
+    from sb3_pointcloud.common.wrappers import TINY_RENDERER_OFFSET, opengl_camera
+
+    scene = PyBulletScene()
+    size = scene.size
+    matrices = opengl_camera(scene.view, scene.proj, size, size, sample_offset=TINY_RENDERER_OFFSET)
+    cam = DepthCamera(**matrices, rgb_key="rgb", label_key="label")
+    processor = PointCloudProcessor(
+        GroupSampler({"plane": 256, "cube": 256}), steps=[SegmentationGroups({0: "plane", 1: "cube"})]
+    )
+    env = DepthToPointCloud(scene, cam, processor)
+    env.reset(seed=0)
+    cloud = processor.filter(env.camera_frames())
+    plane = cloud.xyz[cloud.segmentation == 0]
+    cube = cloud.xyz[cloud.segmentation == 1]
+    assert len(plane) > 1000 and len(cube) > 50
+    assert np.abs(plane[:, 2]).max() < 1e-3
+    low, high = np.array([0.075, -0.075, 0.0]), np.array([0.125, -0.025, 0.05])
+    assert ((cube > low - 1e-3) & (cube < high + 1e-3)).all()
+    assert cube[:, 2].max() > 0.045  # the top face is seen

@@ -36,6 +36,8 @@ def test_page_has_the_examples_and_images():
         "Any dm_control task",
         "Several cameras, groups by name",
         "Training, several workers",
+        "Any other simulator: depth images and camera matrices",
+        "Points from the env: variable-size clouds",
     ]
     assert "HalfCheetah-v5" in EXAMPLES[0][1] and '("hopper", "hop")' in EXAMPLES[1][1]
     images = re.findall(r"\]\((images/[^)]+\.png)\)", PAGE.read_text())

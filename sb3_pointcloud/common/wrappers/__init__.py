@@ -1,6 +1,12 @@
 """Composable Gymnasium wrappers for point-cloud observations."""
 
-from sb3_pointcloud.common.wrappers.external import DepthCamera, DepthToPointCloud, RawPointCloud
+from sb3_pointcloud.common.wrappers.external import (
+    TINY_RENDERER_OFFSET,
+    DepthCamera,
+    DepthToPointCloud,
+    RawPointCloud,
+    opengl_camera,
+)
 from sb3_pointcloud.common.wrappers.pointcloud import (
     POINTS_KEY,
     STATE_KEY,
@@ -13,6 +19,7 @@ from sb3_pointcloud.common.wrappers.pointcloud import (
 __all__ = [
     "POINTS_KEY",
     "STATE_KEY",
+    "TINY_RENDERER_OFFSET",
     "CameraFrameSource",
     "DepthCamera",
     "DepthToPointCloud",
@@ -20,4 +27,5 @@ __all__ = [
     "PointCloudObservation",
     "PointCloudSequenceObservation",
     "RawPointCloud",
+    "opengl_camera",
 ]

@@ -65,8 +65,8 @@ class DepthCamera:
     :param near: the projection's near plane, metres (``"opengl_buffer"`` only).
     :param far: the projection's far plane, metres (``"opengl_buffer"`` only).
     :param depth_scale: metres per depth unit (``0.001`` for a millimetre uint16 image).
-    :param convention: camera axes: ``"opencv"`` (looks along +z, y down; most sensors, PyBullet after
-        :func:`pybullet_camera`) or ``"opengl"`` (along -z, y up).
+    :param convention: camera axes: ``"opencv"`` (looks along +z, y down; most sensors) or ``"opengl"``
+        (along -z, y up; PyBullet, see :func:`opengl_camera`).
     :param world_up: the world axis that points up, ``"z"`` or ``"y"``; a y-up world is turned to the
         package's z-up one (ground removal, augmentations and the DMC frames assume z up).
     :param nan_is_no_return: treat NaN depths as "no return" (ROS float images); otherwise a NaN depth raises.
@@ -141,6 +141,55 @@ class DepthCamera:
             with np.errstate(divide="ignore"):
                 depth = np.where(buffer >= 1.0, np.inf, n * f / (f - buffer * (f - n)))
         return depth
+
+
+#: Where PyBullet's TinyRenderer (``renderer=p.ER_TINY_RENDERER``, its CPU renderer) samples a pixel, from the
+#: pixel's centre, in pixels ``(du, dv)``: at integer coordinates of a bottom-up raster, i.e. ``u = col``,
+#: ``v = row + 1`` (measured: with it PyBullet's plane lifts to z = 0 within 0.01 mm, without it to 7 mm)
+TINY_RENDERER_OFFSET = (-0.5, 0.5)
+
+
+def opengl_camera(
+    view_matrix: Sequence[float],
+    projection_matrix: Sequence[float],
+    width: int,
+    height: int,
+    sample_offset: tuple[float, float] = (0.0, 0.0),
+) -> dict[str, Any]:
+    """:class:`DepthCamera` keyword arguments of an OpenGL camera given by its 4x4 view and projection
+    matrices as 16 column-major floats (PyBullet's ``computeViewMatrix`` / ``computeProjectionMatrixFOV``,
+    whose ``getCameraImage`` depth is the OpenGL depth buffer): ``intrinsics``, ``cam_to_world``,
+    ``convention="opengl"``, ``depth="opengl_buffer"`` and the projection's ``near`` / ``far``.
+
+    The view matrix maps world to eye coordinates (camera looking along -z, y up), so the pose is its
+    inverse. With ``x_ndc = P00 x / -z - P02`` and row 0 at the top: ``fx = P00 W / 2``,
+    ``cx = W (1 - P02) / 2``, ``fy = P11 H / 2``, ``cy = H (1 + P12) / 2``; ``P22 = -(f + n) / (f - n)`` and
+    ``P23 = -2 f n / (f - n)`` give ``n = P23 / (P22 - 1)``, ``f = P23 / (P22 + 1)``.
+
+    ``sample_offset``: where the renderer samples pixel ``(row, col)``, from its centre ``(col + 0.5,
+    row + 0.5)``, in pixels; GPU rasterisers sample the centre, PyBullet's TinyRenderer
+    :data:`TINY_RENDERER_OFFSET`.
+    """
+    view = np.asarray(view_matrix, dtype=np.float64).reshape(4, 4, order="F")
+    proj = np.asarray(projection_matrix, dtype=np.float64).reshape(4, 4, order="F")
+    if proj[3, 2] != -1.0 or proj[3, 3] != 0.0:
+        raise ValueError("opengl_camera needs a perspective projection matrix (last row 0, 0, -1, 0)")
+    intrinsics = np.array(
+        [
+            [proj[0, 0] * width / 2, 0.0, width * (1 - proj[0, 2]) / 2 - sample_offset[0]],
+            [0.0, proj[1, 1] * height / 2, height * (1 + proj[1, 2]) / 2 - sample_offset[1]],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    near, far = proj[2, 3] / (proj[2, 2] - 1.0), proj[2, 3] / (proj[2, 2] + 1.0)
+    return dict(
+        intrinsics=intrinsics,
+        cam_to_world=np.linalg.inv(view),
+        convention="opengl",
+        depth="opengl_buffer",
+        near=float(near),
+        far=float(far),
+    )
 
 
 def _colours(raw: Any, shape: tuple[int, int], where: str) -> np.ndarray:
