@@ -414,3 +414,30 @@ def test_rl_zoo_ppo_on_the_batched_vec_env(tmp_path):
     run = tmp_path / "logs" / "ppo" / "sb3_pointcloud-ManiSkill-PickCube-pointcloud-v0_1"
     assert (run / "batched.monitor.csv").is_file()  # the batched VecEnv, not n_envs separate envs
     assert (run / "sb3_pointcloud-ManiSkill-PickCube-pointcloud-v0.zip").is_file()
+
+
+def test_raw_point_cloud_sees_the_adapter_s_points_of_maniskill_s_native_cloud():
+    """ManiSkill3's own obs_mode="pointcloud" dict through RawPointCloud and the package's adapter, same task
+    and seed: the same points up to sampling (every valid point, once the targets exceed the cloud)."""
+    needs_maniskill()
+    from sb3_pointcloud.common.wrappers import RawPointCloud
+    from sb3_pointcloud.envs.maniskill.adapter import ManiSkillPointCloudEnv, make_maniskill_env
+    from sb3_pointcloud.envs.maniskill.tasks import get_task
+
+    task = get_task("PickCube")
+    raw = RawPointCloud(make_maniskill_env(task), num_points=512)
+    obs, _ = raw.reset(seed=0)
+    xyz, rgb, label = raw.read_points()
+    assert obs["points"].shape == (512, 6) and label is not None and rgb is not None
+    assert obs["state"].ndim == 1 and obs["state"].size > 0  # agent + extra, flattened
+    big = {"robot": 20_000, "target": 20_000, "other": 20_000}
+    adapter = ManiSkillPointCloudEnv(make_maniskill_env(task), task, big, drop_ground=False, drop_table=False)
+    points = adapter.reset(seed=0)[0]["points"][:, :3]
+
+    def rows(a):
+        return {tuple(r) for r in np.round(np.asarray(a, np.float64), 5)}
+
+    assert rows(points) == rows(xyz)  # the adapter drops only the w = 0 points, as RawPointCloud
+    assert rows(obs["points"][:, :3]) <= rows(xyz)
+    raw.close()
+    adapter.close()

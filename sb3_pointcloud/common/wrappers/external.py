@@ -363,6 +363,8 @@ class DepthToPointCloud(_FrontDoor):
         return self._checked(self._process(self.camera_frames(), info)).points
 
 
+#: the entries of a ManiSkill3 observation that RawPointCloud passes through as state
+MANISKILL_STATE_KEYS = ("agent", "extra")
 #: channel names RawPointCloud understands (others, e.g. "intensity" or "_", are read and dropped)
 XYZ_CHANNELS, RGB_CHANNELS, LABEL_CHANNEL = ("x", "y", "z"), ("r", "g", "b"), "label"
 
@@ -424,7 +426,10 @@ class RawPointCloud(_FrontDoor):
                 raise ValueError(f"RawPointCloud: repeated channel names in {self.channels}")
         self.rgb_scale = rgb_scale
         self.sensor_position = tuple(float(v) for v in sensor_position)
-        counter = _StepCounter(env, [key] if key is not None else [])
+        consumed = [key] if key is not None else []
+        if self.maniskill:  # the camera parameters and images are not state: only "agent" and "extra" are
+            consumed = [k for k in space.spaces if k not in MANISKILL_STATE_KEYS]
+        counter = _StepCounter(env, consumed)
         processor = processor or _default_processor(num_points, label_groups)
         gym.utils.RecordConstructorArgs.__init__(
             self, channels=channels, key=key, processor=processor, include_state=include_state
