@@ -113,7 +113,15 @@ def test_the_extractor_registry_is_one_literal_filled_by_no_import():
     other module adds to it."""
     from sb3_pointcloud.common.extractors import EXTRACTORS
 
-    assert sorted(EXTRACTORS) == ["cnn", "pointnet", "pointnet_late", "pointnet_motion", "sparseconv"]
+    assert sorted(EXTRACTORS) == [
+        "cnn",
+        "pointnet",
+        "pointnet_late",
+        "pointnet_motion",
+        "pointpatch",
+        "pointpatch_st",
+        "sparseconv",
+    ]
     writers = [
         p for p in PACKAGE.rglob("*.py") if "EXTRACTORS" in p.read_text() and p.name != "extractors.py"
     ]

@@ -16,6 +16,7 @@ from stable_baselines3.common.preprocessing import get_flattened_obs_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 
 from sb3_pointcloud.common.checks import check_observation_keys
+from sb3_pointcloud.common.pointpatch import PointPatchExtractor, SpatioTemporalPointPatchExtractor
 from sb3_pointcloud.common.preprocessing import check_batch_shape, is_point_cloud_space, visual_key
 from sb3_pointcloud.common.temporal import LateFusionPointNetExtractor, MotionPointNetExtractor
 from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
@@ -28,6 +29,8 @@ EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {
     "cnn": DrQCNNExtractor,
     "pointnet_late": LateFusionPointNetExtractor,
     "pointnet_motion": MotionPointNetExtractor,
+    "pointpatch": PointPatchExtractor,
+    "pointpatch_st": SpatioTemporalPointPatchExtractor,
 }
 
 

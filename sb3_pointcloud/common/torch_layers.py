@@ -436,19 +436,36 @@ class SparseConvExtractor(BaseFeaturesExtractor):
         return self.head(_segment_max(t.features, t.indices[:, 0].long(), grid.batch_size))
 
 
-def distinct_point_weights(points: th.Tensor) -> th.Tensor:
-    """``1 / (copies of the point in its sample)`` for every point of ``(B, N, C)`` clouds, ``(B, N)``: the
-    weights that make a sum over points a sum over distinct points (padding repeats points).
-
-    Equal points are found by a 64-bit hash of their float32 bit patterns and sample index (a collision, of
-    probability ~1e-8 for 10^6 points, would only split a weight between two points)."""
+def point_keys(points: th.Tensor) -> th.Tensor:
+    """A 64-bit hash of every point's float32 bit patterns and sample index, ``(B * N,)``: equal points of
+    one sample get equal keys (a collision, of probability ~1e-8 for 10^6 points, would merge two points)."""
     b, n, c = points.shape
     bits = points.detach().float().contiguous().view(th.int32).long().reshape(b * n, c)
     multipliers = th.tensor(_HASH_MULTIPLIERS[: c + 1], dtype=th.long, device=points.device)
     sample = th.arange(b, device=points.device).repeat_interleave(n)
-    keys = (bits * multipliers[1:]).sum(dim=1) + sample * multipliers[0]
-    _, inverse, counts = th.unique(keys, return_inverse=True, return_counts=True)
+    return (bits * multipliers[1:]).sum(dim=1) + sample * multipliers[0]
+
+
+def distinct_point_weights(points: th.Tensor) -> th.Tensor:
+    """``1 / (copies of the point in its sample)`` for every point of ``(B, N, C)`` clouds, ``(B, N)``: the
+    weights that make a sum over points a sum over distinct points (padding repeats points)."""
+    b, n, _ = points.shape
+    _, inverse, counts = th.unique(point_keys(points), return_inverse=True, return_counts=True)
     return (1.0 / counts[inverse].to(points.dtype)).reshape(b, n)
+
+
+def first_copies(points: th.Tensor) -> th.Tensor:
+    """``(B, N)`` bool: the first of the copies of every distinct point of each sample (padding repeats
+    points; which copy is first does not matter, they are equal)."""
+    b, n, _ = points.shape
+    _, inverse = th.unique(point_keys(points), return_inverse=True)
+    index = th.arange(b * n, device=points.device)
+    first = th.full((int(inverse.max()) + 1,), b * n, device=points.device).scatter_reduce_(
+        0, inverse, index, "amin"
+    )
+    mask = th.zeros(b * n, dtype=th.bool, device=points.device)
+    mask[first] = True
+    return mask.reshape(b, n)
 
 
 #: Odd 63-bit multipliers of the point hash (fixed, so results are reproducible)

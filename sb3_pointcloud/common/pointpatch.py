@@ -1,0 +1,250 @@
+"""Point-patch transformers over space and time: ``"pointpatch"`` and ``"pointpatch_st"``.
+
+PointPatchRL (Gyenes et al., CoRL 2024, https://arxiv.org/abs/2410.18800) tokenises a cloud into patches:
+
+1. farthest-point-sampled centres (:func:`farthest_point_sampling`, batched, deterministic);
+2. the ``k`` nearest points of each centre (:func:`knn_patches`), in coordinates relative to the centre
+   (the other channels, rgb or segmentation, as they are);
+3. a shared mini-PointNet per patch (per-point MLP, max over the patch) gives one token per patch, plus a
+   learned embedding of the centre's position;
+4. a small pre-LN transformer over the tokens, then a pooling to ``features_dim``.
+
+:class:`PointPatchExtractor` does this on one cloud (a stacked cloud counts as one, its one-hot frame ids
+as channels). :class:`SpatioTemporalPointPatchExtractor` answers the open problem of "On the Efficacy of
+3D Point Cloud Reinforcement Learning" (https://arxiv.org/abs/2306.06799, multi-frame stacking): it
+tokenises each frame of the package's stacked layout ``(B, k*N, C + k)`` alone, adds a learned embedding
+of the frame's time to its tokens, and attends over the tokens of all frames together, so a patch of the
+target in frame ``t`` can attend to the target's patch in frame ``t - 1`` by content, not by nearest
+position.
+
+Both are invariant to the order of points and to padding by repetition (repeated points are dropped
+from the patches, and the first centre is the distinct point farthest from the distinct points' centroid);
+the shift augmentation reaches them through the centres (the patch-local coordinates cancel it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from sb3_pointcloud.common.precision import autocast, check_mixed_precision
+from sb3_pointcloud.common.preprocessing import check_batch_shape
+from sb3_pointcloud.common.temporal import frame_layout, split_frames
+from sb3_pointcloud.common.torch_layers import first_copies, mlp_ln
+
+POINTPATCH_URL = "https://arxiv.org/abs/2410.18800"
+
+
+def farthest_point_sampling(xyz: th.Tensor, num_centres: int, valid: th.Tensor | None = None) -> th.Tensor:
+    """Indices ``(B, m)`` of ``m`` farthest-point-sampled centres of ``(B, N, 3)`` points, batched (one
+    Python step per centre, none per sample) and deterministic: the first centre is the valid point farthest
+    from the valid points' centroid, each next one the valid point farthest from the centres so far.
+    Points with ``valid`` false (repeated copies) are never chosen; once every distinct point is a centre,
+    the last one repeats.
+
+    :param xyz: ``(B, N, 3)`` coordinates.
+    :param num_centres: ``m``.
+    :param valid: ``(B, N)`` bool, or ``None`` (all valid).
+    """
+    b, n, _ = xyz.shape
+    xyz = xyz.detach().float()
+    if valid is None:
+        valid = th.ones(b, n, dtype=th.bool, device=xyz.device)
+    weights = valid.float()[..., None]
+    centroid = (xyz * weights).sum(dim=1, keepdim=True) / weights.sum(dim=1, keepdim=True).clamp_min(1.0)
+    xyz = xyz - centroid  # centred: squared distances keep their precision far from the origin
+    invalid = th.where(valid, 0.0, -th.inf)
+    current = ((xyz**2).sum(dim=-1) + invalid).argmax(dim=1)
+    distance = th.full((b, n), th.inf, device=xyz.device)
+    rows = th.arange(b, device=xyz.device)
+    chosen = []
+    for _ in range(num_centres):
+        chosen.append(current)
+        delta = xyz - xyz[rows, current][:, None]
+        distance = th.minimum(distance, (delta**2).sum(dim=-1))
+        current = (distance + invalid).argmax(dim=1)
+    return th.stack(chosen, dim=1)
+
+
+def knn_patches(xyz: th.Tensor, centres: th.Tensor, k: int, valid: th.Tensor | None = None) -> th.Tensor:
+    """Indices ``(B, m, k)`` of the ``k`` nearest valid points of every centre (the centre itself first).
+    Where a sample has fewer than ``k`` valid points, the remaining slots repeat the nearest one, so a
+    max over the patch sees each point once or more, never an invalid one.
+
+    :param xyz: ``(B, N, 3)`` points.
+    :param centres: ``(B, m, 3)`` patch centres.
+    :param k: points per patch.
+    :param valid: ``(B, N)`` bool, or ``None``.
+    """
+    offset = centres.detach().float().mean(dim=1, keepdim=True)  # centred, as farthest_point_sampling
+    distance = th.cdist(centres.detach().float() - offset, xyz.detach().float() - offset)  # (B, m, N)
+    if valid is not None:
+        distance = distance.masked_fill(~valid[:, None, :], th.inf)
+    k = min(k, xyz.shape[1])
+    nearest, index = distance.topk(k, dim=-1, largest=False)
+    return th.where(th.isinf(nearest), index[..., :1], index)
+
+
+class PatchTokenizer(nn.Module):
+    """A cloud ``(B, N, C)`` to ``m`` patch tokens ``(B, m, width)`` and their centres ``(B, m, 3)``:
+    farthest-point centres, kNN patches in centre-relative coordinates (other channels as they are), a
+    shared mini-PointNet (per-point MLP with LayerNorm + ReLU, max over the patch) and a learned embedding
+    of the centre's position. PointPatchRL: https://arxiv.org/abs/2410.18800
+
+    :param in_channels: ``C`` (xyz first).
+    :param num_patches: ``m``.
+    :param patch_size: points per patch ``k``.
+    :param mlp_dims: widths of the mini-PointNet.
+    :param width: token width.
+    """
+
+    def __init__(
+        self, in_channels: int, num_patches: int, patch_size: int, mlp_dims: Sequence[int], width: int
+    ):
+        super().__init__()
+        self.num_patches, self.patch_size = num_patches, patch_size
+        self.point_mlp = mlp_ln(in_channels, [*mlp_dims, width])
+        self.centre_embedding = nn.Sequential(nn.Linear(3, width), nn.GELU(), nn.Linear(width, width))
+
+    def forward(self, points: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        b = points.shape[0]
+        with th.no_grad():  # the grouping is a function of the input only
+            valid = first_copies(points)
+            centre_index = farthest_point_sampling(points[..., :3], self.num_patches, valid)
+            rows = th.arange(b, device=points.device)[:, None]
+            centres = points[rows, centre_index, :3]  # (B, m, 3)
+            patch_index = knn_patches(points[..., :3], centres, self.patch_size, valid)  # (B, m, k)
+        patches = points[th.arange(b, device=points.device)[:, None, None], patch_index]  # (B, m, k, C)
+        local = th.cat([patches[..., :3] - centres[:, :, None], patches[..., 3:]], dim=-1)
+        tokens = self.point_mlp(local).amax(dim=2)  # (B, m, width)
+        return tokens + self.centre_embedding(centres), centres
+
+
+def transformer(width: int, heads: int, layers: int) -> nn.TransformerEncoder:
+    """A small pre-LN transformer encoder (no dropout: RL batches are small and noisy already)."""
+    layer = nn.TransformerEncoderLayer(
+        width,
+        heads,
+        dim_feedforward=2 * width,
+        dropout=0.0,
+        activation="gelu",
+        batch_first=True,
+        norm_first=True,
+    )
+    return nn.TransformerEncoder(layer, layers, norm=nn.LayerNorm(width), enable_nested_tensor=False)
+
+
+class _PointPatchBase(BaseFeaturesExtractor):
+    def __init__(
+        self, observation_space: spaces.Space, features_dim: int, width: int, mixed_precision: str | None
+    ):
+        super().__init__(observation_space, features_dim)
+        self.mixed_precision = check_mixed_precision(mixed_precision)
+        # max and mean over the tokens (both invariant to their order), then Linear + LayerNorm
+        self.head = nn.Sequential(nn.Linear(2 * width, features_dim), nn.LayerNorm(features_dim))
+
+    def pool(self, tokens: th.Tensor) -> th.Tensor:
+        return self.head(th.cat([tokens.amax(dim=1), tokens.mean(dim=1)], dim=-1)).float()
+
+
+class PointPatchExtractor(_PointPatchBase):
+    """Point-patch transformer on one cloud (PointPatchRL, https://arxiv.org/abs/2410.18800): ``num_patches``
+    farthest-point centres, kNN patches of ``patch_size`` points in centre-relative coordinates, a shared
+    mini-PointNet per patch plus a learned centre embedding, ``layers`` pre-LN transformer layers, max and
+    mean over the tokens, Linear + LayerNorm. A stacked cloud is one cloud here (its one-hot frame ids are
+    channels); :class:`SpatioTemporalPointPatchExtractor` tokenises each frame alone.
+
+    CPU-sized defaults (32 patches of 32 points, width 64, 2 layers of 4 heads). To scale up, as PointPatchRL
+    does on a GPU: ``num_patches=64-128, patch_size=32, width=128-384, layers=4-6, heads=4-6`` (``width``
+    divisible by ``heads``).
+
+    :param observation_space: a point-cloud ``Box((N, C))``, xyz first.
+    :param features_dim: output features.
+    :param num_patches: patches (centres) per cloud.
+    :param patch_size: points per patch.
+    :param mlp_dims: hidden widths of the mini-PointNet (its output is ``width``).
+    :param width: token width.
+    :param heads: attention heads.
+    :param layers: transformer layers.
+    :param mixed_precision: ``"bf16"`` runs the encoder under bf16 autocast (fp32 weights and outputs);
+        ``None``: fp32.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        features_dim: int = 50,
+        num_patches: int = 32,
+        patch_size: int = 32,
+        mlp_dims: Sequence[int] = (32,),
+        width: int = 64,
+        heads: int = 4,
+        layers: int = 2,
+        mixed_precision: str | None = None,
+    ):
+        space, _ = frame_layout(observation_space, type(self).__name__)
+        super().__init__(observation_space, features_dim, width, mixed_precision)
+        self.tokenizer = PatchTokenizer(space.shape[1], num_patches, patch_size, mlp_dims, width)
+        self.transformer = transformer(width, heads, layers)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__, any_num_points=True)
+        with autocast(self.mixed_precision, observations.device):
+            tokens, _ = self.tokenizer(observations)
+            return self.pool(self.transformer(tokens))
+
+
+class SpatioTemporalPointPatchExtractor(_PointPatchBase):
+    """Point-patch transformer across space and time: each of the ``k`` frames of the stacked layout
+    ``(B, k*N, C + k)`` (oldest first) is tokenised alone into ``num_patches`` patch tokens (as
+    :class:`PointPatchExtractor`, its one-hot id dropped), every token gets a learned embedding of its
+    frame's time, and the transformer attends over the ``k * num_patches`` tokens of all frames together:
+    a patch in one frame attends to the patches of the other frames by content. Time order matters
+    (reversing the frames changes the output); the order of points within a frame does not.
+
+    Beside the one-hot stacking of https://arxiv.org/abs/2306.06799 and PointPatchRL's single-frame
+    tokens (https://arxiv.org/abs/2410.18800).
+
+    :param observation_space: a stacked ``PointCloudBox((k*N, C + k))`` (a plain ``Box`` is one frame).
+    :param features_dim: output features.
+    :param num_patches: patches per frame.
+    :param patch_size: points per patch.
+    :param mlp_dims: hidden widths of the mini-PointNet.
+    :param width: token width.
+    :param heads: attention heads.
+    :param layers: transformer layers.
+    :param mixed_precision: ``"bf16"`` or ``None``, as for :class:`PointPatchExtractor`.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        features_dim: int = 50,
+        num_patches: int = 16,
+        patch_size: int = 32,
+        mlp_dims: Sequence[int] = (32,),
+        width: int = 64,
+        heads: int = 4,
+        layers: int = 2,
+        mixed_precision: str | None = None,
+    ):
+        _, self.layout = frame_layout(observation_space, type(self).__name__)
+        super().__init__(observation_space, features_dim, width, mixed_precision)
+        channels = len(self.layout.frame_channels)
+        self.tokenizer = PatchTokenizer(channels, num_patches, patch_size, mlp_dims, width)
+        self.time_embedding = nn.Parameter(th.zeros(self.layout.frame_stack, 1, width))
+        nn.init.normal_(self.time_embedding, std=0.02)
+        self.transformer = transformer(width, heads, layers)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__)
+        frames = split_frames(observations, self.layout)  # (B, k, N, C)
+        b, k, n, c = frames.shape
+        with autocast(self.mixed_precision, observations.device):
+            tokens, _ = self.tokenizer(frames.reshape(b * k, n, c))  # (B * k, m, width)
+            tokens = tokens.reshape(b, k, -1, tokens.shape[-1]) + self.time_embedding
+            return self.pool(self.transformer(tokens.reshape(b, -1, tokens.shape[-1])))

@@ -1,0 +1,147 @@
+"""Point-patch transformers (sb3_pointcloud.common.pointpatch): sampling and grouping against brute force,
+invariances, time order, learning / save / load, the zoo command."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from envs import TINY, RandomCloudEnv, check_fresh_process_load
+from gymnasium import spaces
+
+from sb3_pointcloud.common.extractors import PointCloudDictExtractor
+from sb3_pointcloud.common.pointpatch import (
+    PointPatchExtractor,
+    SpatioTemporalPointPatchExtractor,
+    farthest_point_sampling,
+    knn_patches,
+)
+from sb3_pointcloud.drq import DrQ
+from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
+
+SMALL = dict(num_patches=6, patch_size=5, width=16, heads=2, layers=1, mlp_dims=(8,))
+
+
+def stacked_space(frames: int, n: int = 20) -> PointCloudBox:
+    return PointCloudBox(PointCloudLayout(("x", "y", "z", "r", "g", "b"), n, frames))
+
+
+def clouds(b: int, n: int, c: int = 6, seed: int = 0) -> th.Tensor:
+    g = th.Generator().manual_seed(seed)
+    return th.rand(b, n, c, generator=g, dtype=th.float64) * 2 - 1
+
+
+def test_farthest_point_sampling_matches_a_brute_force_loop():
+    xyz = clouds(3, 40, 3)
+    valid = th.rand(3, 40, generator=th.Generator().manual_seed(1)) > 0.3
+    got = farthest_point_sampling(xyz, 8, valid)
+    for b in range(3):
+        points = [i for i in range(40) if valid[b, i]]
+        centroid = xyz[b, points].mean(0)
+        chosen = [max(points, key=lambda i: float(((xyz[b, i] - centroid) ** 2).sum()))]
+        while len(chosen) < 8:
+            chosen.append(
+                max(points, key=lambda i: min(float(((xyz[b, i] - xyz[b, j]) ** 2).sum()) for j in chosen))
+            )
+        assert got[b].tolist() == chosen
+
+
+def test_knn_patches_match_brute_force_and_skip_invalid_points():
+    xyz = clouds(2, 30, 3, seed=2)
+    valid = th.ones(2, 30, dtype=th.bool)
+    valid[:, ::3] = False
+    centres = xyz[:, :4]
+    got = knn_patches(xyz, centres, 5, valid)
+    for b in range(2):
+        for m in range(4):
+            d = ((xyz[b] - centres[b, m]) ** 2).sum(-1)
+            d[~valid[b]] = float("inf")
+            assert set(got[b, m].tolist()) == set(d.argsort()[:5].tolist())
+    # fewer valid points than k: the slots repeat the nearest valid one
+    few = th.zeros(1, 30, dtype=th.bool)
+    few[0, :2] = True
+    patch = knn_patches(xyz[:1], xyz[:1, :1], 5, few)
+    assert set(patch.flatten().tolist()) <= {0, 1} and patch[0, 0, 0] == 0
+
+
+@pytest.mark.parametrize("cls", [PointPatchExtractor, SpatioTemporalPointPatchExtractor])
+@pytest.mark.parametrize("frames", [1, 2])
+def test_invariant_to_point_order_and_padding_within_frames(cls, frames):
+    th.manual_seed(0)
+    n, pad = 20, 9
+    ext = cls(stacked_space(frames, n), **SMALL).double()
+    padded_ext = cls(stacked_space(frames, n + pad), **SMALL).double()
+    padded_ext.load_state_dict(ext.state_dict())
+    x = clouds(2, frames * n, 6 + frames if frames > 1 else 6)
+    if frames > 1:
+        x[..., 6:] = th.eye(frames, dtype=th.float64).repeat_interleave(n, 0)  # the one-hot frame ids
+    per_frame = x.reshape(2, frames, n, -1)
+    perm = th.randperm(n)
+    repeats = th.randint(0, n, (pad,))
+    permuted = per_frame[:, :, perm].reshape(2, frames * n, -1)
+    padded = th.cat([per_frame, per_frame[:, :, repeats]], dim=2).reshape(2, frames * (n + pad), -1)
+    with th.no_grad():
+        out = ext(x)
+        th.testing.assert_close(ext(permuted), out)
+        th.testing.assert_close(padded_ext(padded), out)
+
+
+def test_spatio_temporal_time_order_matters_and_frames_attend_to_each_other():
+    th.manual_seed(0)
+    ext = SpatioTemporalPointPatchExtractor(stacked_space(3), **SMALL).double()
+    x = clouds(2, 60, 9)
+    x[..., 6:] = th.eye(3, dtype=th.float64).repeat_interleave(20, 0)
+    frames = x[..., :6].reshape(2, 3, 20, 6)
+    reversed_x = th.cat([frames.flip(1).reshape(2, 60, 6), x[..., 6:]], dim=-1)
+    moved = frames.clone()
+    moved[:, 0, :, :3] += 0.5  # only the oldest frame changes
+    moved_x = th.cat([moved.reshape(2, 60, 6), x[..., 6:]], dim=-1)
+    with th.no_grad():
+        out = ext(x)
+        assert not th.allclose(ext(reversed_x), out)
+        assert not th.allclose(ext(moved_x), out)
+
+
+def test_the_shift_reaches_the_centres_not_the_patch_coordinates():
+    th.manual_seed(0)
+    ext = PointPatchExtractor(spaces.Box(-np.inf, np.inf, (30, 6)), **SMALL).double()
+    x = clouds(2, 30)
+    shifted = x.clone()
+    shifted[..., :3] += th.tensor([0.3, -0.2, 0.1], dtype=th.float64)
+    tok = ext.tokenizer
+    with th.no_grad():
+        tokens, centres = tok(x)
+        tokens_s, centres_s = tok(shifted)
+        th.testing.assert_close(centres_s, centres + th.tensor([0.3, -0.2, 0.1], dtype=th.float64))
+        local = tokens - tok.centre_embedding(centres)
+        local_s = tokens_s - tok.centre_embedding(centres_s)
+        th.testing.assert_close(local_s, local)  # patch-local coordinates cancel the shift
+        assert not th.allclose(ext(shifted), ext(x))
+
+
+def test_dict_observations_and_bf16():
+    th.manual_seed(0)
+    space = spaces.Dict({"points": stacked_space(2), "state": spaces.Box(-1, 1, (3,))})
+    ext = PointCloudDictExtractor(space, visual_extractor_class="pointpatch_st", features_dim=16)
+    assert isinstance(ext.visual, SpatioTemporalPointPatchExtractor)
+    x = clouds(2, 40, 8).float()
+    out = ext({"points": x, "state": th.zeros(2, 3)})
+    assert out.shape == (2, 19)
+    low = PointPatchExtractor(stacked_space(2), mixed_precision="bf16", **SMALL)
+    full = PointPatchExtractor(stacked_space(2), **SMALL)
+    full.load_state_dict(low.state_dict())
+    out16, out32 = low(x), full(x)
+    assert out16.dtype == th.float32 and (out16 - out32).abs().max() < 0.2
+
+
+@pytest.mark.parametrize("frames", [1, 2, 3])
+def test_drq_learns_saves_and_loads_with_the_same_action(frames, tmp_path):
+    extractor = "pointpatch_st" if frames > 1 else "pointpatch"
+    env = RandomCloudEnv(frame_stack=frames, n_points=16)
+    policy_kwargs = dict(net_arch=[16], features_extractor_class=extractor, features_extractor_kwargs=SMALL)
+    model = DrQ("PointCloudPolicy", env, policy_kwargs=policy_kwargs, **TINY)
+    before = {k: v.clone() for k, v in model.policy.encoder.state_dict().items()}
+    model.learn(32)
+    assert model.logger.name_to_value["train/n_updates"] == 16
+    assert not all(th.equal(v, model.policy.encoder.state_dict()[k]) for k, v in before.items())
+    check_fresh_process_load({f"frames{frames}": model}, tmp_path, "sb3_pointcloud.drq", "DrQ")
