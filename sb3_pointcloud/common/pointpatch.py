@@ -24,7 +24,8 @@ the shift augmentation reaches them through the centres (the patch-local coordin
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import weakref
+from collections.abc import Callable, Sequence
 
 import torch as th
 from gymnasium import spaces
@@ -110,18 +111,67 @@ class PatchTokenizer(nn.Module):
         self.point_mlp = mlp_ln(in_channels, [*mlp_dims, width])
         self.centre_embedding = nn.Sequential(nn.Linear(3, width), nn.GELU(), nn.Linear(width, width))
 
-    def forward(self, points: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        b = points.shape[0]
-        with th.no_grad():  # the grouping is a function of the input only
+    def group(self, points: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``(centre indices (B, m), patch indices (B, m, k))`` of ``(B, N, C)`` clouds: a function of the
+        input only (no gradient)."""
+        with th.no_grad():
             valid = first_copies(points)
             centre_index = farthest_point_sampling(points[..., :3], self.num_patches, valid)
-            rows = th.arange(b, device=points.device)[:, None]
-            centres = points[rows, centre_index, :3]  # (B, m, 3)
-            patch_index = knn_patches(points[..., :3], centres, self.patch_size, valid)  # (B, m, k)
+            rows = th.arange(points.shape[0], device=points.device)[:, None]
+            centres = points[rows, centre_index, :3]
+            return centre_index, knn_patches(points[..., :3], centres, self.patch_size, valid)
+
+    def forward(
+        self, points: th.Tensor, grouping: tuple[th.Tensor, th.Tensor] | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Tokens ``(B, m, width)`` and centres ``(B, m, 3)``; ``grouping``: :meth:`group`'s result for these
+        points, if already known."""
+        centre_index, patch_index = grouping if grouping is not None else self.group(points)
+        b = points.shape[0]
+        centres = points[th.arange(b, device=points.device)[:, None], centre_index, :3]  # (B, m, 3)
         patches = points[th.arange(b, device=points.device)[:, None, None], patch_index]  # (B, m, k, C)
         local = th.cat([patches[..., :3] - centres[:, :, None], patches[..., 3:]], dim=-1)
         tokens = self.point_mlp(local).amax(dim=2)  # (B, m, width)
         return tokens + self.centre_embedding(centres), centres
+
+
+class GroupingCache:
+    """The patch groupings of the last few observation tensors, so that encoders which see the same points
+    group them once: DrQ encodes the next observations with the online and the target encoder, and the
+    first rows of the augmented observations again for the actor. A hit needs the same tensor object, or a
+    leading slice of it (same storage and strides), whose xyz equal the stored copy (``torch.equal``).
+
+    :param size: tensors remembered.
+    """
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self._entries: list[tuple[weakref.ref, tuple, th.Tensor, tuple[th.Tensor, ...]]] = []
+
+    def get(self, points: th.Tensor, params: tuple, compute: Callable[[], tuple[th.Tensor, ...]]) -> tuple:
+        """The grouping of ``(B, ...)`` ``points`` under ``params``: cached, or ``compute()``'s (stored)."""
+        self._entries = [e for e in self._entries if e[0]() is not None]
+        rows = points.shape[0]
+        for ref, key, xyz, value in self._entries:
+            base = ref()
+            if base is None or key != params or rows > base.shape[0]:
+                continue
+            same = base is points or (
+                points.data_ptr() == base.data_ptr()
+                and points.stride() == base.stride()
+                and points.shape[1:] == base.shape[1:]
+                and points.dtype == base.dtype
+            )
+            if same and th.equal(xyz[:rows], points[..., :3]):
+                return tuple(v[:rows] for v in value)
+        value = compute()
+        entry = (weakref.ref(points), params, points[..., :3].detach().clone(), value)
+        self._entries = [entry, *self._entries][: self.size]
+        return value
+
+
+#: Shared by every point-patch extractor of the process.
+GROUPING_CACHE = GroupingCache()
 
 
 def transformer(width: int, heads: int, layers: int) -> nn.TransformerEncoder:
@@ -139,6 +189,8 @@ def transformer(width: int, heads: int, layers: int) -> nn.TransformerEncoder:
 
 
 class _PointPatchBase(BaseFeaturesExtractor):
+    tokenizer: PatchTokenizer
+
     def __init__(
         self, observation_space: spaces.Space, features_dim: int, width: int, mixed_precision: str | None
     ):
@@ -146,6 +198,12 @@ class _PointPatchBase(BaseFeaturesExtractor):
         self.mixed_precision = check_mixed_precision(mixed_precision)
         # max and mean over the tokens (both invariant to their order), then Linear + LayerNorm
         self.head = nn.Sequential(nn.Linear(2 * width, features_dim), nn.LayerNorm(features_dim))
+
+    def grouping_params(self, observations: th.Tensor) -> tuple:
+        """What a cached grouping must match (groupings made under inference_mode hold inference tensors,
+        which autograd outside it refuses)."""
+        tok = self.tokenizer
+        return (type(self).__name__, tok.num_patches, tok.patch_size, th.is_inference_mode_enabled())
 
     def pool(self, tokens: th.Tensor) -> th.Tensor:
         return self.head(th.cat([tokens.amax(dim=1), tokens.mean(dim=1)], dim=-1)).float()
@@ -193,8 +251,10 @@ class PointPatchExtractor(_PointPatchBase):
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__, any_num_points=True)
+        params = self.grouping_params(observations)
+        grouping = GROUPING_CACHE.get(observations, params, lambda: self.tokenizer.group(observations))
         with autocast(self.mixed_precision, observations.device):
-            tokens, _ = self.tokenizer(observations)
+            tokens, _ = self.tokenizer(observations, grouping)
             return self.pool(self.transformer(tokens))
 
 
@@ -244,7 +304,17 @@ class SpatioTemporalPointPatchExtractor(_PointPatchBase):
         check_batch_shape(observations, self._observation_space, type(self).__name__)
         frames = split_frames(observations, self.layout)  # (B, k, N, C)
         b, k, n, c = frames.shape
+        frames = frames.reshape(b * k, n, c)
+
+        def group() -> tuple[th.Tensor, ...]:  # per sample: (B, k, m) and (B, k, m, p)
+            centre_index, patch_index = self.tokenizer.group(frames)
+            return centre_index.reshape(b, k, -1), patch_index.reshape(b, k, *patch_index.shape[1:])
+
+        centre_index, patch_index = GROUPING_CACHE.get(
+            observations, self.grouping_params(observations), group
+        )
+        grouping = (centre_index.reshape(b * k, -1), patch_index.reshape(b * k, *patch_index.shape[2:]))
         with autocast(self.mixed_precision, observations.device):
-            tokens, _ = self.tokenizer(frames.reshape(b * k, n, c))  # (B * k, m, width)
+            tokens, _ = self.tokenizer(frames, grouping)  # (B * k, m, width)
             tokens = tokens.reshape(b, k, -1, tokens.shape[-1]) + self.time_embedding
             return self.pool(self.transformer(tokens.reshape(b, -1, tokens.shape[-1])))

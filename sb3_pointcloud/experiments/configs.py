@@ -147,8 +147,22 @@ TEMPORAL_ENCODERS = {
     "PointNet one-hot": "pointnet",
     "PointNet late fusion": "pointnet_late",
     "PointNet motion": "pointnet_motion",
+    "PointPatch ST": "pointpatch_st",
+}
+#: Encoders whose kwargs are not the zoo entry's PointNet ones: the spatio-temporal point-patch transformer
+#: at CPU sizes for 128 points per frame (16 patches of 16 points per frame, width 64, 2 layers)
+TEMPORAL_ENCODER_KWARGS: dict[str, dict[str, Any]] = {
+    "pointpatch_st": dict(features_dim=128, num_patches=16, patch_size=16, mlp_dims=[32], width=64, layers=2),
 }
 TEMPORAL_FRAMES = (1, 2, 3)
+
+
+def temporal_encoder_overrides(encoder: str) -> dict[str, Any]:
+    """The ``policy_kwargs`` override that selects a temporal encoder (and its own kwargs, if it has any)."""
+    policy_kwargs: dict[str, Any] = dict(features_extractor_class=encoder)
+    if encoder in TEMPORAL_ENCODER_KWARGS:
+        policy_kwargs["features_extractor_kwargs"] = dict(TEMPORAL_ENCODER_KWARGS[encoder])
+    return dict(policy_kwargs=policy_kwargs)
 
 
 def _temporal_agents() -> list[AgentConfig]:
@@ -162,7 +176,7 @@ def _temporal_agents() -> list[AgentConfig]:
         agent.env_kwargs = {**agent.env_kwargs, "frame_stack": k}
         agents.append(agent)
     for name, encoder in TEMPORAL_ENCODERS.items():
-        overrides = dict(policy_kwargs=dict(features_extractor_class=encoder))
+        overrides = temporal_encoder_overrides(encoder)
         for k in TEMPORAL_FRAMES:
             label = f"DrQ {name} {frames_label(k)}"
             agent = reacher3d_agent(label, "pointcloud", augment=True, overrides=overrides, frame_stack=k)
@@ -170,7 +184,7 @@ def _temporal_agents() -> list[AgentConfig]:
             agents.append(agent)
     agents.append(DRQ_POINTNET)  # one-hot PointNet on Reacher3D, the agent of the reacher3d experiment
     for name, encoder in list(TEMPORAL_ENCODERS.items())[1:]:
-        overrides = dict(policy_kwargs=dict(features_extractor_class=encoder))
+        overrides = temporal_encoder_overrides(encoder)
         agents.append(
             reacher3d_agent(f"Reacher3D DrQ {name}", "pointcloud", augment=True, overrides=overrides)
         )

@@ -1,0 +1,115 @@
+"""One DrQ update with each temporal encoder at the temporal experiment's settings, and where its time goes.
+
+``python benchmarks/temporal_step.py --frames 2 --steps 20``
+
+The agents of the ``temporal`` experiment (MovingReacher3D, the Reacher3D CPU sizes: batch 32, K = M = 2,
+256 x 256 heads, PointNet ``[32, 64, 128]`` -> 128) with ``--frames`` frames act ``learning_starts`` random
+steps in the real env to fill their replay buffer; then their ``train(gradient_steps=1)`` calls are timed in
+turn (interleaved, so that a load that changes during the run slows them alike), median of ``--steps``.
+It prints each agent's update in ms and its ratio to one-hot PointNet's (issue 25's goal for
+``pointpatch_st``: <= 2x), then a profile of the point-patch update: the share of farthest-point sampling
+and kNN grouping, and of the other parts.
+
+Paper: https://arxiv.org/abs/2306.06799; PointPatchRL: https://arxiv.org/abs/2410.18800
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.logger import Logger
+
+from sb3_pointcloud.common import pointpatch
+from sb3_pointcloud.experiments.configs import get_experiment
+from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
+from sb3_pointcloud.experiments.runner import get_algo
+from sb3_pointcloud.registry import make_env
+
+ENCODERS = ("PointNet one-hot", "PointNet late fusion", "PointPatch ST")
+
+
+def build(label: str, device: str) -> Any:
+    """The agent ``label`` of the temporal experiment with a replay buffer filled by its random warm-up."""
+    agent = next(a for a in get_experiment("temporal").agents if a.label == label)
+    hp, settings, _ = agent_hyperparams(agent)
+    env = make_env(agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
+    policy = hp.pop("policy")
+    model = get_algo(agent.algo)(policy, env, seed=0, device=device, verbose=0, **hp)
+    model.learn(hp["learning_starts"])  # random actions, no update yet
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
+def one_update(model: Any) -> float:
+    model._n_updates = 0  # an even step: critic, actor and targets
+    start = time.perf_counter()
+    model.train(gradient_steps=1, batch_size=model.batch_size)
+    return time.perf_counter() - start
+
+
+def profile_point_patch(model: Any, steps: int) -> None:
+    """Seconds of FPS and kNN inside the point-patch updates, against the whole update."""
+    spent = {"farthest_point_sampling": 0.0, "knn_patches": 0.0}
+    originals = {name: getattr(pointpatch, name) for name in spent}
+
+    def timed(name: str) -> Any:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return originals[name](*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - start
+
+        return wrapper
+
+    for name in spent:
+        setattr(pointpatch, name, timed(name))
+    try:
+        total = sum(one_update(model) for _ in range(steps))
+    finally:
+        for name, fn in originals.items():
+            setattr(pointpatch, name, fn)
+    print(f"point-patch update profile over {steps} updates: {1e3 * total / steps:.1f} ms each", flush=True)
+    for name, seconds in spent.items():
+        print(f"  {name:<26}{1e3 * seconds / steps:8.1f} ms  {100 * seconds / total:5.1f}%", flush=True)
+    with th.profiler.profile() as prof:
+        one_update(model)
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=8), flush=True)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--frames", type=int, default=2, choices=(1, 2, 3))
+    parser.add_argument("--steps", type=int, default=20, help="timed updates per agent")
+    parser.add_argument("--warmup", type=int, default=3, help="untimed updates per agent")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args(argv)
+    th.set_num_threads(args.threads)
+    frames = f"{args.frames} frame" + ("s" if args.frames > 1 else "")
+    labels = [f"DrQ {encoder} {frames}" for encoder in ENCODERS]
+    models = [build(label, args.device) for label in labels]
+    times: list[list[float]] = [[] for _ in models]
+    for i in range(args.warmup + args.steps):
+        for model, model_times in zip(models, times, strict=True):
+            seconds = one_update(model)
+            if i >= args.warmup:
+                model_times.append(seconds)
+    medians = [statistics.median(t) for t in times]
+    print(
+        f"MovingReacher3D, {frames}, {args.threads} thread(s), median of {args.steps} DrQ updates:",
+        flush=True,
+    )
+    for label, seconds in zip(labels, medians, strict=True):
+        print(f"  {label:<36}{1e3 * seconds:8.1f} ms  {seconds / medians[0]:5.2f}x one-hot", flush=True)
+    profile_point_patch(models[-1], args.steps)
+
+
+if __name__ == "__main__":
+    main()
