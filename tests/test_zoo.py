@@ -283,6 +283,25 @@ def test_shipped_sparseconv_file_trains_reacher3d_with_the_paper_code_network(tm
     assert all(isinstance(conv, StridedConv3d) for conv in extractor.convs)
 
 
+def test_shipped_pointpatch_file_trains_the_velocity_task_with_pointpatch_st(tmp_path: Path) -> None:
+    """``python -m rl_zoo3.train --algo drq_pc --env sb3_pointcloud/MovingReacher3D-v0 --conf-file
+    zoo_hyperparams/drq_pc_pointpatch.yml``: the saved agent attends over the patches of its 2 frames."""
+    from sb3_pointcloud import DrQ
+    from sb3_pointcloud.common.pointpatch import SpatioTemporalPointPatchExtractor
+
+    conf = ROOT / "zoo_hyperparams" / "drq_pc_pointpatch.yml"
+    env_id = "sb3_pointcloud/MovingReacher3D-v0"
+    args = ["-m", "rl_zoo3.train", "--algo", "drq_pc", "--env", env_id, "--conf-file", str(conf)]
+    params = ["-params", "learning_starts:16", "batch_size:8"]
+    out = _run([*args, "-n", "24", "--eval-freq", "-1", "-f", "logs", *params], tmp_path, timeout=300)
+    assert "Saving to logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1" in out
+    model = DrQ.load(
+        tmp_path / "logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1/sb3_pointcloud-MovingReacher3D-v0.zip"
+    )
+    extractor = model.policy.actor.features_extractor
+    assert isinstance(extractor, SpatioTemporalPointPatchExtractor) and extractor.layout.frame_stack == 2
+
+
 #: the zoo entry's network with small heads (the test times the command, not the paper's 1024 x 1024 MLPs)
 TINY_SPARSE_POLICY = (
     "dict(features_extractor_class='sparseconv', features_extractor_kwargs=dict(arch='paper_code', "

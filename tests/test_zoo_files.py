@@ -19,7 +19,9 @@ def load(name: str) -> dict:
     return yaml.load((ZOO / name).read_text(), Loader=yaml.UnsafeLoader)
 
 
-@pytest.mark.parametrize("name", ["drq_pc.yml", "maniskill_drq_pc.yml", "drq_pc_sparseconv.yml"])
+@pytest.mark.parametrize(
+    "name", ["drq_pc.yml", "maniskill_drq_pc.yml", "drq_pc_sparseconv.yml", "drq_pc_pointpatch.yml"]
+)
 def test_default_3d_augmentation_is_the_shift_alone(name):
     """The paper shifts *or* rotates (Appendix A); the default is the shift, the analogue of DrQ's (the
     paper code's DMC preset shifts too, by its own ranges)."""
