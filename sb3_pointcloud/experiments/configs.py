@@ -50,8 +50,9 @@ PLANET_SIM_STEPS = 500_000
 # same files as zoo_hyperparams/): every agent below names its file, and the overrides are this CPU's sizes.
 #: SparseConvNet on Reacher3D: 128 points on two spheres of radius 1-2.5 m are ~0.5 m apart, so voxels of
 #: 0.75 m give each voxel neighbours (at the DMC default of 0.05 m every point would be alone).
-REACHER3D_SPARSECONV = dict(
-    features_extractor_class="sparseconv", features_extractor_kwargs=dict(features_dim=128, voxel_size=0.75)
+REACHER3D_SPARSECONV_KWARGS: dict[str, Any] = dict(features_dim=128, voxel_size=0.75)
+REACHER3D_SPARSECONV: dict[str, Any] = dict(
+    features_extractor_class="sparseconv", features_extractor_kwargs=REACHER3D_SPARSECONV_KWARGS
 )
 
 
@@ -96,10 +97,7 @@ DRQ_SPARSECONV = reacher3d_agent("DrQ SparseConv", "pointcloud", augment=True, o
 SPARSECONV_PAPER_CODE = dict(
     policy_kwargs={
         **REACHER3D_SPARSECONV,
-        "features_extractor_kwargs": {
-            **REACHER3D_SPARSECONV["features_extractor_kwargs"],
-            "arch": "paper_code",
-        },
+        "features_extractor_kwargs": {**REACHER3D_SPARSECONV_KWARGS, "arch": "paper_code"},
     }
 )
 SAC_SPARSECONV_PAPER_CODE = reacher3d_agent(

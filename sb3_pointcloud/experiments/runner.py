@@ -315,7 +315,8 @@ class ProcessLauncher(Launcher):
         """The CPUs shared out over the jobs, capped by an explicit ``OMP_NUM_THREADS``: two launchers
         side by side (``--jobs 1`` each, ``OMP_NUM_THREADS=1``) must not both take every core."""
         threads = max(1, (os.cpu_count() or 1) // self.jobs)
-        return min(threads, omp_threads()) if omp_threads() else threads
+        cap = omp_threads()
+        return threads if cap is None else min(threads, cap)
 
     def launch(self, specs: Sequence[RunSpec], out: Path, finished: Finished) -> None:
         if self.jobs == 1 or len(specs) <= 1:

@@ -416,7 +416,8 @@ class RawPointCloud(_FrontDoor):
         self.key = key
         if key is not None and not (isinstance(space, spaces.Dict) and key in space.spaces):
             raise ValueError(f"RawPointCloud: key {key!r} is not in the observation space {space}")
-        self.maniskill = key is not None and _is_maniskill_space(space[key])
+        subspaces = dict(space.spaces) if isinstance(space, spaces.Dict) else {}
+        self.maniskill = key is not None and _is_maniskill_space(subspaces[key])
         if not self.maniskill:
             missing = [c for c in XYZ_CHANNELS if c not in self.channels]
             if missing:
@@ -428,7 +429,7 @@ class RawPointCloud(_FrontDoor):
         self.sensor_position = tuple(float(v) for v in sensor_position)
         consumed = [key] if key is not None else []
         if self.maniskill:  # the camera parameters and images are not state: only "agent" and "extra" are
-            consumed = [k for k in space.spaces if k not in MANISKILL_STATE_KEYS]
+            consumed = [k for k in subspaces if k not in MANISKILL_STATE_KEYS]
         counter = _StepCounter(env, consumed)
         processor = processor or _default_processor(num_points, label_groups)
         gym.utils.RecordConstructorArgs.__init__(
