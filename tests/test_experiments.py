@@ -256,6 +256,7 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
         "pointnet": {1, 2, 3},
         "pointnet_late": {1, 2, 3},
         "pointnet_motion": {1, 2, 3},
+        "pointpatch_st": {1, 2, 3},
     }
     assert "sb3_pointcloud.envs.moving_reacher3d:reference_returns" == exp.extra["reference_returns"]
     # the multi-step task builds (cartpole-balance is not a registered id) and stacks 3 frames

@@ -39,7 +39,7 @@ def test_gpu_check_dry_run_prints_every_figure(tmp_path):
         OUT=str(tmp_path),
         GPU_CHECK_DEVICE="cpu",
         # small matmuls for the roofline: a 2048^2 bf16 matmul takes a minute where bf16 is emulated (AVX2)
-        GPU_CHECK_ARGS="--batch-size 8 --points 64 --steps 1 --warmup 0 --skip-sparse --rate-size 256",
+        GPU_CHECK_ARGS="--batch-size 8 --points 64 --steps 1 --warmup 0 --skip-sparse --rate-size 256 --bf16",
         GPU_CHECK_DMC_SECONDS="5",
         GPU_CHECK_THREADS="1",
         OMP_NUM_THREADS="1",

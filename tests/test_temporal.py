@@ -196,7 +196,7 @@ def test_temporal_figure_and_gains_table(tmp_path, capsys):
     out = capsys.readouterr().out
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     # every encoder's row: 5.1 m with 1 frame, 2.6 m with 2, a gain of 2.50 m
-    assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 4 and out.count("| 2.50 |") == 4
+    assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 5 and out.count("| 2.50 |") == 5
 
 
 def test_chase_figure_reads_the_mean_distance_per_step(tmp_path, capsys):
@@ -213,6 +213,6 @@ def test_chase_figure_reads_the_mean_distance_per_step(tmp_path, capsys):
     out = capsys.readouterr().out
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     # -return / 10 steps: 6.1 m per step with 1 frame, 3.1 m with 2 (the final-step distance is not used)
-    # the CNN and one-hot PointNet with 1 and 2 frames, the other two encoders with 2
+    # the CNN and one-hot PointNet with 1 and 2 frames, the other three encoders with 2
     assert out.count("| 6.10 ± 0.10 | 3.10 ± 0.10 | 3.00 |") == 2
-    assert out.count("| - | 3.10 ± 0.10 | - |") == 2
+    assert out.count("| - | 3.10 ± 0.10 | - |") == 3

@@ -106,15 +106,18 @@ def voxelize(coords: th.Tensor, batch_index: th.Tensor, batch_size: int) -> Voxe
     :return: the :class:`VoxelGrid`.
     """
     coords = coords.long()
-    origin = coords.min(dim=0).values - 1
-    # Shift to >= 1 so that every neighbour (coordinate +-1) stays inside [0, extent + 2]: no wrap-around.
-    coords = coords - origin
-    extent = coords.max(dim=0).values + 2  # neighbours reach extent + 1 < extent + 2
-    e = [int(v) for v in extent.tolist()]
+    low, high = coords.min(dim=0).values, coords.max(dim=0).values
+    # The key layout in Python ints first (no int64 overflow for far-apart or huge coordinates):
+    # coordinates shifted to >= 1, so that every neighbour (+-1) stays inside [0, extent): no wrap-around.
+    e = [int(h) - int(lo) + 3 for h, lo in zip(high.tolist(), low.tolist(), strict=True)]
     s_z, s_y, s_x = 1, e[2], e[2] * e[1]
     s_b = s_x * e[0]
     if batch_size * s_b >= 2**62:
-        raise ValueError("Voxel grid too large for int64 keys; increase voxel_size")
+        raise ValueError(
+            f"Voxel grid too large for int64 keys (extent {e} voxels); increase voxel_size or crop the cloud"
+        )
+    origin = low - 1
+    coords = coords - origin
     keys = batch_index.long() * s_b + coords[:, 0] * s_x + coords[:, 1] * s_y + coords[:, 2] * s_z
     unique_keys, point_to_voxel = th.unique(keys, sorted=True, return_inverse=True)
     # Decode coordinates and batch index of each unique voxel from its key.
@@ -210,39 +213,58 @@ def build_strided_kernel_map(
     output ``j`` reads the input voxels ``c = stride * j + d`` for the offsets ``d`` of
     :func:`strided_offsets`, i.e. a dense ``conv3d(stride=stride, padding=kernel_size // 2 - 1)`` evaluated
     at the occupied coarse cells (for ``k = 4, s = 2``: inputs ``2j - 1 ... 2j + 2``, as torchsparse reads
-    them). Each input voxel is tried only against the offsets of its residue (``d = c mod stride`` per axis:
-    8 of the 64 for ``k = 4, s = 2``), and the candidate cells are looked up by binary search in the coarse
-    keys. Within an offset, inputs and outputs occur at most once and increase, as in
-    :func:`build_kernel_map`."""
+    them).
+
+    Each input voxel is tried only against the offsets of its residue ``r = c mod stride`` per axis (8 of
+    the 64 for ``k = 4, s = 2``): such an offset ``d`` puts it in the cell ``floor(c / stride) + e`` with
+    ``e = (r - d) / stride`` in ``{-1, 0, 1}``, so the candidate cells' keys are the key of ``floor(c /
+    stride)`` plus a step from a small table per residue pattern (the coarse grid's one-voxel margin keeps
+    them from wrapping into other rows), looked up by one binary search in the coarse keys. Within an
+    offset, inputs and outputs occur at most once and increase, as in :func:`build_kernel_map`."""
     device = fine.keys.device
-    axis = [d for d, _, _ in strided_offsets(kernel_size)[:: kernel_size**2]]  # offsets along one axis
-    # the offsets of each residue r = c mod stride along an axis, padded with an invalid marker
+    axis = [d for d, _, _ in strided_offsets(kernel_size)[:: kernel_size**2]]
+    # per residue r = c mod stride: the offsets d = r (mod stride) and the cell steps e = (r - d) / stride,
+    # so that the input c = stride * j + d has j = floor(c / stride) + e
     per_residue = [[d for d in axis if (d - r) % stride == 0] for r in range(stride)]
     width = max(len(ds) for ds in per_residue)
-    invalid = axis[0] - 1
-    table = th.tensor([ds + [invalid] * (width - len(ds)) for ds in per_residue], device=device)
-    c = fine.coords + fine.origin  # input coordinates, (V, 3)
-    d = table[th.remainder(c, stride)]  # candidate offsets per axis, (V, 3, width)
-    # every combination of the three axes' candidates: (V, width^3, 3)
-    combos = th.stack(th.meshgrid(*(th.arange(width, device=device),) * 3, indexing="ij"), -1).reshape(-1, 3)
-    d = th.stack([d[:, a, combos[:, a]] for a in range(3)], dim=-1).reshape(-1, 3)  # (V * width^3, 3)
-    n_combos = combos.shape[0]
-    in_idx = th.arange(c.shape[0], device=device).repeat_interleave(n_combos)
-    cells = th.div(c.repeat_interleave(n_combos, dim=0) - d, stride, rounding_mode="floor")
-    j = cells - coarse.origin  # the candidate cell in the coarse grid's frame
-    lo, hi = coarse.coords.min(dim=0).values, coarse.coords.max(dim=0).values
-    # one mask at the end: a real offset, a cell inside the coarse grid (so its key is unique), occupied
-    valid = ((d != invalid) & (j >= lo) & (j <= hi)).all(dim=1)
+    steps = [[(r - d) // stride for d in ds] for r, ds in enumerate(per_residue)]
+    if max(abs(e) for es in steps for e in es) > 1:
+        raise ValueError(f"kernel_size {kernel_size} reaches more than one cell beyond stride {stride}")
     s_x, s_y, s_z = coarse.strides
-    s_b = s_x * (int(hi[0]) + 2)  # voxelize's batch stride: x extent (max + 2) times s_x
-    query = fine.batch_index.repeat_interleave(n_combos) * s_b + j[:, 0] * s_x + j[:, 1] * s_y + j[:, 2] * s_z
+    strides = (s_x, s_y, s_z)
+    # tables over (residue pattern, combination of one candidate per axis): key step, offset id, validity
+    delta, offset, valid = [], [], []
+    for residues in itertools.product(range(stride), repeat=3):
+        row_delta, row_offset, row_valid = [], [], []
+        for combo in itertools.product(range(width), repeat=3):
+            ok = all(w < len(per_residue[r]) for r, w in zip(residues, combo, strict=True))
+            ds = [per_residue[r][w] if ok else axis[0] for r, w in zip(residues, combo, strict=True)]
+            es = [steps[r][w] if ok else 0 for r, w in zip(residues, combo, strict=True)]
+            row_delta.append(sum(e * s for e, s in zip(es, strides, strict=True)))
+            ix = [d - axis[0] for d in ds]
+            row_offset.append((ix[0] * kernel_size + ix[1]) * kernel_size + ix[2])
+            row_valid.append(ok)
+        delta.append(row_delta)
+        offset.append(row_offset)
+        valid.append(row_valid)
+    delta_t = th.tensor(delta, device=device)
+    offset_t = th.tensor(offset, device=device)
+    valid_t = th.tensor(valid, device=device)
+    c = fine.coords + fine.origin
+    q = th.div(c, stride, rounding_mode="floor")
+    r = c - stride * q
+    pattern = (r[:, 0] * stride + r[:, 1]) * stride + r[:, 2]
+    qs = q - coarse.origin
+    s_b = s_x * (int(coarse.coords[:, 0].max()) + 2)
+    key_q = fine.batch_index * s_b + qs[:, 0] * s_x + qs[:, 1] * s_y + qs[:, 2] * s_z
+    query = key_q[:, None] + delta_t[pattern]  # (V, width^3)
     pos = th.searchsorted(coarse.keys, query).clamp_(max=coarse.num_voxels - 1)
-    found = (valid & (coarse.keys[pos] == query)).nonzero().squeeze(1)
-    d = d[found] - axis[0]
-    offset_id = (d[:, 0] * kernel_size + d[:, 1]) * kernel_size + d[:, 2]
-    order = th.argsort(offset_id, stable=True)  # grouped by offset, inputs still increasing within one
-    found = found[order]
-    offset_id, in_idx, out_idx = offset_id[order], in_idx[found], pos[found]
+    found = ((coarse.keys[pos] == query) & valid_t[pattern]).flatten().nonzero().squeeze(1)
+    offset_id = offset_t[pattern].flatten()[found]
+    order = th.argsort(offset_id, stable=True)
+    found, offset_id = found[order], offset_id[order]
+    in_idx = th.div(found, query.shape[1], rounding_mode="floor")
+    out_idx = pos.flatten()[found]
     counts = th.bincount(offset_id, minlength=len(axis) ** 3).tolist()
     return KernelMap(in_idx, out_idx, counts, None, coarse.num_voxels)
 

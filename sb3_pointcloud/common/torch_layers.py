@@ -338,6 +338,8 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     def voxel_grid(self, points: th.Tensor) -> sc.VoxelGrid:
         """Voxels of a batch of ``(B, N, C)`` clouds (xyz first)."""
         b, n, _ = points.shape
+        if not th.isfinite(points[..., :3]).all():
+            raise ValueError(f"{type(self).__name__}: NaN / inf point coordinates cannot be voxelised")
         coords = th.floor(points[..., :3].reshape(b * n, 3) / self.voxel_size)
         batch_index = th.arange(b, device=points.device).repeat_interleave(n)
         return sc.voxelize(coords, batch_index, b)

@@ -148,18 +148,24 @@ TEMPORAL_ENCODERS = {
     "PointPatch ST": "pointpatch_st",
 }
 #: Encoders whose kwargs are not the zoo entry's PointNet ones: the spatio-temporal point-patch transformer
-#: at CPU sizes for 128 points per frame (16 patches of 16 points per frame, width 64, 2 layers)
+#: at CPU sizes (16 patches of 16 points per frame, width 64, 2 layers; for the 64-341 points per frame of the
+#: experiments)
 TEMPORAL_ENCODER_KWARGS: dict[str, dict[str, Any]] = {
-    "pointpatch_st": dict(features_dim=128, num_patches=16, patch_size=16, mlp_dims=[32], width=64, layers=2),
+    "pointpatch_st": dict(num_patches=16, patch_size=16, mlp_dims=[32], width=64, layers=2),
 }
 TEMPORAL_FRAMES = (1, 2, 3)
+#: features of the DMC entries' PointNet (drq_pc.yml), for temporal encoders with kwargs of their own
+DMC_FEATURES_DIM = 50
 
 
-def temporal_encoder_overrides(encoder: str) -> dict[str, Any]:
-    """The ``policy_kwargs`` override that selects a temporal encoder (and its own kwargs, if it has any)."""
+def temporal_encoder_overrides(encoder: str, features_dim: int = 128) -> dict[str, Any]:
+    """The ``policy_kwargs`` override that selects a temporal encoder; one with kwargs of its own
+    (:data:`TEMPORAL_ENCODER_KWARGS`) gets them and ``features_dim`` (the zoo entry's PointNet kwargs would
+    not fit it)."""
     policy_kwargs: dict[str, Any] = dict(features_extractor_class=encoder)
     if encoder in TEMPORAL_ENCODER_KWARGS:
-        policy_kwargs["features_extractor_kwargs"] = dict(TEMPORAL_ENCODER_KWARGS[encoder])
+        kwargs = dict(TEMPORAL_ENCODER_KWARGS[encoder], features_dim=features_dim)
+        policy_kwargs["features_extractor_kwargs"] = kwargs
     return dict(policy_kwargs=policy_kwargs)
 
 
@@ -207,7 +213,7 @@ def _chase_agents() -> list[AgentConfig]:
         agent.env_kwargs = {**agent.env_kwargs, **CHASE_KWARGS}
         agents.append(agent)
     for name, encoder in TEMPORAL_ENCODERS.items():
-        encoder_kwargs = dict(policy_kwargs=dict(features_extractor_class=encoder))
+        encoder_kwargs = temporal_encoder_overrides(encoder)
         overrides = merge_overrides(CHASE_OVERRIDES, encoder_kwargs)
         for k in (1, 2) if encoder == "pointnet" else (2,):
             label = f"DrQ {name} {frames_label(k)}"
@@ -332,7 +338,7 @@ def _multistep_agents() -> list[AgentConfig]:
     ]
     for name, encoder in TEMPORAL_ENCODERS.items():
         overrides = merge_overrides(
-            MULTISTEP_CPU_OVERRIDES, dict(policy_kwargs=dict(features_extractor_class=encoder))
+            MULTISTEP_CPU_OVERRIDES, temporal_encoder_overrides(encoder, DMC_FEATURES_DIM)
         )
         for k in (1, 3) if encoder == "pointnet" else (3,):
             label = f"DrQ {name} {frames_label(k)}"
@@ -352,7 +358,7 @@ def _temporal_dmc_agents(domain: str, task: str) -> list[AgentConfig]:
     for name, encoder in list(TEMPORAL_ENCODERS.items())[1:]:
         agent = dmc_agent(f"DrQ {name} 2 frames", domain, task, "pointcloud", augment=True, frame_stack=2)
         agent.overrides = merge_overrides(
-            agent.overrides, dict(policy_kwargs=dict(features_extractor_class=encoder))
+            agent.overrides, temporal_encoder_overrides(encoder, DMC_FEATURES_DIM)
         )
         agents.append(agent)
     return agents
