@@ -244,62 +244,40 @@ def test_shipped_ppo_and_tqc_files_train_reacher3d(tmp_path: Path, algo: str, pa
     assert model.is_file()
 
 
-def test_shipped_drq_pc_file_trains_the_velocity_task_with_late_fusion(tmp_path: Path) -> None:
-    """``python -m rl_zoo3.train --algo drq_pc --env sb3_pointcloud/MovingReacher3D-v0`` picks the temporal
-    encoder by name from the zoo file: the saved agent encodes 2 frames with late fusion."""
+def train_shipped_entry(tmp_path: Path, conf_file: str, env_id: str, *params: str):
+    """``python -m rl_zoo3.train --algo drq_pc --env ENV_ID --conf-file zoo_hyperparams/CONF_FILE`` with a
+    tiny budget (and ``-params``); the saved agent, loaded back."""
     from sb3_pointcloud import DrQ
+
+    conf = ROOT / "zoo_hyperparams" / conf_file
+    args = ["-m", "rl_zoo3.train", "--algo", "drq_pc", "--env", env_id, "--conf-file", str(conf)]
+    params = ("-params", "learning_starts:16", "batch_size:8", *params)
+    out = _run([*args, "-n", "24", "--eval-freq", "-1", "-f", "logs", *params], tmp_path, timeout=300)
+    name = env_id.replace("/", "-")
+    assert f"Saving to logs/drq_pc/{name}_1" in out
+    return DrQ.load(tmp_path / f"logs/drq_pc/{name}_1/{name}.zip")
+
+
+def test_shipped_drq_pc_file_trains_the_velocity_task_with_late_fusion(tmp_path: Path) -> None:
+    """drq_pc.yml picks the temporal encoder by name: the saved agent encodes 2 frames with late fusion."""
     from sb3_pointcloud.common.temporal import LateFusionPointNetExtractor
 
-    conf = ROOT / "zoo_hyperparams" / "drq_pc.yml"
-    env_id = "sb3_pointcloud/MovingReacher3D-v0"
-    args = ["-m", "rl_zoo3.train", "--algo", "drq_pc", "--env", env_id, "--conf-file", str(conf)]
-    params = ["-params", "learning_starts:16", "batch_size:8"]
-    out = _run([*args, "-n", "24", "--eval-freq", "-1", "-f", "logs", *params], tmp_path, timeout=300)
-    assert "Saving to logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1" in out
-    model = DrQ.load(
-        tmp_path / "logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1/sb3_pointcloud-MovingReacher3D-v0.zip"
-    )
+    model = train_shipped_entry(tmp_path, "drq_pc.yml", "sb3_pointcloud/MovingReacher3D-v0")
     extractor = model.policy.actor.features_extractor
     assert isinstance(extractor, LateFusionPointNetExtractor)
     assert extractor.layout.frame_stack == 2
 
 
 def test_shipped_sparseconv_file_trains_reacher3d_with_the_paper_code_network(tmp_path: Path) -> None:
-    """``python -m rl_zoo3.train --algo drq_pc --env sb3_pointcloud/Reacher3D-v0 --conf-file
-    zoo_hyperparams/drq_pc_sparseconv.yml``: the saved agent encodes with the released strided SparseCNN."""
-    from sb3_pointcloud import DrQ
+    """drq_pc_sparseconv.yml: the saved agent encodes with the released strided SparseCNN."""
     from sb3_pointcloud.common.sparse_conv import StridedConv3d
     from sb3_pointcloud.common.torch_layers import SparseConvExtractor
 
-    conf = ROOT / "zoo_hyperparams" / "drq_pc_sparseconv.yml"
-    env_id = "sb3_pointcloud/Reacher3D-v0"
-    args = ["-m", "rl_zoo3.train", "--algo", "drq_pc", "--env", env_id, "--conf-file", str(conf)]
-    params = ["-params", "learning_starts:16", "batch_size:8", "policy_kwargs:" + TINY_SPARSE_POLICY]
-    out = _run([*args, "-n", "24", "--eval-freq", "-1", "-f", "logs", *params], tmp_path, timeout=300)
-    assert "Saving to logs/drq_pc/sb3_pointcloud-Reacher3D-v0_1" in out
-    model = DrQ.load(tmp_path / "logs/drq_pc/sb3_pointcloud-Reacher3D-v0_1/sb3_pointcloud-Reacher3D-v0.zip")
+    policy = "policy_kwargs:" + TINY_SPARSE_POLICY
+    model = train_shipped_entry(tmp_path, "drq_pc_sparseconv.yml", "sb3_pointcloud/Reacher3D-v0", policy)
     extractor = model.policy.actor.features_extractor
     assert isinstance(extractor, SparseConvExtractor) and extractor.arch == "paper_code"
     assert all(isinstance(conv, StridedConv3d) for conv in extractor.convs)
-
-
-def test_shipped_pointpatch_file_trains_the_velocity_task_with_pointpatch_st(tmp_path: Path) -> None:
-    """``python -m rl_zoo3.train --algo drq_pc --env sb3_pointcloud/MovingReacher3D-v0 --conf-file
-    zoo_hyperparams/drq_pc_pointpatch.yml``: the saved agent attends over the patches of its 2 frames."""
-    from sb3_pointcloud import DrQ
-    from sb3_pointcloud.common.pointpatch import SpatioTemporalPointPatchExtractor
-
-    conf = ROOT / "zoo_hyperparams" / "drq_pc_pointpatch.yml"
-    env_id = "sb3_pointcloud/MovingReacher3D-v0"
-    args = ["-m", "rl_zoo3.train", "--algo", "drq_pc", "--env", env_id, "--conf-file", str(conf)]
-    params = ["-params", "learning_starts:16", "batch_size:8"]
-    out = _run([*args, "-n", "24", "--eval-freq", "-1", "-f", "logs", *params], tmp_path, timeout=300)
-    assert "Saving to logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1" in out
-    model = DrQ.load(
-        tmp_path / "logs/drq_pc/sb3_pointcloud-MovingReacher3D-v0_1/sb3_pointcloud-MovingReacher3D-v0.zip"
-    )
-    extractor = model.policy.actor.features_extractor
-    assert isinstance(extractor, SpatioTemporalPointPatchExtractor) and extractor.layout.frame_stack == 2
 
 
 #: the zoo entry's network with small heads (the test times the command, not the paper's 1024 x 1024 MLPs)
@@ -307,6 +285,15 @@ TINY_SPARSE_POLICY = (
     "dict(features_extractor_class='sparseconv', features_extractor_kwargs=dict(arch='paper_code', "
     "features_dim=128, voxel_size=0.75), net_arch=[32, 32])"
 )
+
+
+def test_shipped_pointpatch_file_trains_the_velocity_task_with_pointpatch_st(tmp_path: Path) -> None:
+    """drq_pc_pointpatch.yml: the saved agent attends over the patches of its 2 frames."""
+    from sb3_pointcloud.common.pointpatch import SpatioTemporalPointPatchExtractor
+
+    model = train_shipped_entry(tmp_path, "drq_pc_pointpatch.yml", "sb3_pointcloud/MovingReacher3D-v0")
+    extractor = model.policy.actor.features_extractor
+    assert isinstance(extractor, SpatioTemporalPointPatchExtractor) and extractor.layout.frame_stack == 2
 
 
 def test_explicit_entry_without_hook(zoo_dir: Path) -> None:
