@@ -461,9 +461,7 @@ class RawPointCloud(_FrontDoor):
             raise ValueError(f"RawPointCloud: {self.counter.where}: the observation holds no point")
         assert self._rng is not None
         cloud = self.processor.process_points(points_cloud(xyz, rgb, label, self.sensor_position), self._rng)
-        self.last_cloud = cloud
-        info["point_cloud"] = {"counts": cloud.counts, "num_invalid": cloud.num_invalid, "empty": cloud.empty}
-        return self._checked(cloud).points
+        return self._checked(self._record(cloud, info)).points
 
 
 def _as_rows(raw: Any, num_channels: int, where: str) -> np.ndarray:

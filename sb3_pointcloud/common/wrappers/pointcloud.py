@@ -91,8 +91,11 @@ class PointCloudObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _process(self, frames: list[CameraFrame], info: dict) -> ProcessedCloud:
         """Post-process one instant's frames; keeps the cloud and reports its counts in ``info``."""
         assert self._rng is not None
-        cloud = self.processor(frames, self._rng)
-        self.last_cloud = cloud  # the full ProcessedCloud (groups, counts), for viewers and statistics
+        return self._record(self.processor(frames, self._rng), info)
+
+    def _record(self, cloud: ProcessedCloud, info: dict) -> ProcessedCloud:
+        """Keep ``cloud`` (for viewers and statistics) and report its counts in ``info``."""
+        self.last_cloud = cloud  # the full ProcessedCloud (groups, counts)
         info["point_cloud"] = {"counts": cloud.counts, "num_invalid": cloud.num_invalid, "empty": cloud.empty}
         return cloud
 
