@@ -377,6 +377,9 @@ PLANET100K_AGENTS = {
     "DrQ PointNet late fusion": ("pointcloud", "pointnet_late"),
     "DrQ CNN RGB": ("rgb", None),
 }
+#: Beyond the three, on the task of the paper's open problem only: the spatio-temporal point-patch
+#: transformer (issue 25), at the temporal experiments' CPU sizes (:data:`TEMPORAL_ENCODER_KWARGS`)
+PLANET100K_EXTRA_AGENTS = {("cheetah", "run"): {"DrQ PointPatch ST": ("pointcloud", "pointpatch_st")}}
 #: CPU sizes shared by the three agents (the multi-step experiment's: batch 32, K = M = 1, 256 x 256 heads,
 #: PointNet [32, 64, 128]; the CNN keeps DrQ's encoder); the buffer holds the whole 100k-step run
 PLANET100K_CPU_OVERRIDES: dict[str, Any] = {
@@ -415,14 +418,15 @@ def _planet100k_agents() -> list[AgentConfig]:
     agents = []
     for domain, task in PLANET_ACTION_REPEAT:
         budget = planet100k_budget(domain, task)
-        for name, (obs_mode, encoder) in PLANET100K_AGENTS.items():
+        task_agents = {**PLANET100K_AGENTS, **PLANET100K_EXTRA_AGENTS.get((domain, task), {})}
+        for name, (obs_mode, encoder) in task_agents.items():
             label = f"{task_label(domain, task)} {name} {frames_label(DMC_FRAME_STACK)}"
             agent = dmc_agent(label, domain, task, obs_mode, augment=True, frame_stack=DMC_FRAME_STACK)
             if encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads / batch / K, M
                 sizes = PLANET100K_CNN_OVERRIDES
             else:
                 sizes = merge_overrides(
-                    PLANET100K_CPU_OVERRIDES, dict(policy_kwargs=dict(features_extractor_class=encoder))
+                    PLANET100K_CPU_OVERRIDES, temporal_encoder_overrides(encoder, DMC_FEATURES_DIM)
                 )
             agent.overrides = merge_overrides(agent.overrides, {**sizes, "buffer_size": budget})
             agent.timesteps = budget
