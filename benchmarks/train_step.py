@@ -274,7 +274,7 @@ def report_roofline(models: Models, pointnet: dict[str, Any], fastest_rate: floa
         report("DrQ-PointNet, unfused reference", t_reference, f"{flops / 1e9:.1f} GFLOP (dense)")
     roofline = flops / fastest_rate
     report("PointNet roofline", roofline, "ms = dense step FLOPs / fastest matmul rate")
-    best = min(*pointnet["eager"].values(), *pointnet["compiled"].values())
+    best = min([*pointnet["eager"].values(), *pointnet["compiled"].values()])
     report("DrQ-PointNet step / roofline", None, f"{best / roofline:.2f} (fastest variant; goal <= 2)")
     executed = best * fastest_rate / pointnet["executed_flops"]
     report("  same, executed FLOPs", None, f"{executed:.2f} (step / (executed FLOPs / rate))")
@@ -310,11 +310,17 @@ def main() -> None:
     device = th.device(
         "cuda" if args.device == "auto" and th.cuda.is_available() else args.device.replace("auto", "cpu")
     )
-    with_bf16 = args.bf16 if args.bf16 is not None else device.type == "cuda" or cpu_has_bf16_units()
+    start = time.perf_counter()
+    native_bf16 = device.type == "cuda" or cpu_has_bf16_units()
+    with_bf16 = args.bf16 if args.bf16 is not None else native_bf16
+    if with_bf16:
+        bf16_note = "yes" if native_bf16 else "yes (--bf16: emulated, no bf16 units)"
+    else:
+        bf16_note = "no (--no-bf16)" if native_bf16 else "no (no bf16 units; --bf16 to force)"
     models = Models(args, device)
     print(
         f"device={device} threads={th.get_num_threads()} batch={args.batch_size} points={args.points} "
-        f"steps={args.steps} bf16={'yes' if with_bf16 else 'no (no bf16 units; --bf16 to force)'}",
+        f"steps={args.steps} bf16={bf16_note}",
         flush=True,
     )
     print(f"{'model':<38}{'ms/step':>10}  notes", flush=True)
@@ -335,6 +341,7 @@ def main() -> None:
             f"SB3 SAC CnnPolicy {s}x{s}x{3 * args.frames}",
             time_steps(models.cnn(), models.batch, args.steps, args.warmup),
         )
+    report("wall time", None, f"{time.perf_counter() - start:.0f} s (this benchmark, set-up included)")
 
 
 if __name__ == "__main__":
