@@ -32,10 +32,13 @@ from sb3_pointcloud.registry import make_env
 ENCODERS = ("PointNet one-hot", "PointNet late fusion", "PointPatch ST")
 
 
-def build(label: str, device: str) -> Any:
-    """The agent ``label`` of the temporal experiment with a replay buffer filled by its random warm-up."""
+def build(label: str, device: str, fp32: bool = False) -> Any:
+    """The agent ``label`` of the temporal experiment with a replay buffer filled by its random warm-up
+    (``fp32``: ``mixed_precision=None``, as ``"auto"`` resolves on a CPU without bf16 units)."""
     agent = next(a for a in get_experiment("temporal").agents if a.label == label)
     hp, settings, _ = agent_hyperparams(agent)
+    if fp32:
+        hp["policy_kwargs"] = {**hp.get("policy_kwargs", {}), "mixed_precision": None}
     env = make_env(agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
     policy = hp.pop("policy")
     model = get_algo(agent.algo)(policy, env, seed=0, device=device, verbose=0, **hp)
@@ -90,11 +93,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--warmup", type=int, default=3, help="untimed updates per agent")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--fp32",
+        action="store_true",
+        help="every encoder in fp32 (on a CPU with bf16 units, 'auto' runs PointNet in bf16)",
+    )
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     frames = f"{args.frames} frame" + ("s" if args.frames > 1 else "")
     labels = [f"DrQ {encoder} {frames}" for encoder in ENCODERS]
-    models = [build(label, args.device) for label in labels]
+    models = [build(label, args.device, args.fp32) for label in labels]
     times: list[list[float]] = [[] for _ in models]
     for i in range(args.warmup + args.steps):
         for model, model_times in zip(models, times, strict=True):
@@ -103,7 +111,8 @@ def main(argv: list[str] | None = None) -> None:
                 model_times.append(seconds)
     medians = [statistics.median(t) for t in times]
     print(
-        f"MovingReacher3D, {frames}, {args.threads} thread(s), median of {args.steps} DrQ updates:",
+        f"MovingReacher3D, {frames}, {args.threads} thread(s), "
+        f"{'fp32' if args.fp32 else 'mixed_precision=auto'}, median of {args.steps} DrQ updates:",
         flush=True,
     )
     for label, seconds in zip(labels, medians, strict=True):

@@ -11,6 +11,7 @@ from gymnasium import spaces
 
 from sb3_pointcloud.common.extractors import PointCloudDictExtractor
 from sb3_pointcloud.common.pointpatch import (
+    PatchTokenizer,
     PointPatchExtractor,
     SpatioTemporalPointPatchExtractor,
     farthest_point_sampling,
@@ -62,6 +63,35 @@ def test_knn_patches_match_brute_force_and_skip_invalid_points():
     few[0, :2] = True
     patch = knn_patches(xyz[:1], xyz[:1, :1], 5, few)
     assert set(patch.flatten().tolist()) <= {0, 1} and patch[0, 0, 0] == 0
+
+
+def test_patch_max_gives_amax_values_and_gradients_with_and_without_autograd():
+    """The tokenizer pools with ``max`` under autograd and ``amax`` without: the same tokens, and the same
+    weight gradients as ``amax``'s even where a patch holds copies of one point (ties)."""
+    th.manual_seed(0)
+    tokenizer = PatchTokenizer(6, num_patches=4, patch_size=8, mlp_dims=(8,), width=16).double()
+    points = clouds(3, 12)
+    points = th.cat(
+        [points, points[:, :4]], dim=1
+    )  # 4 repeated points, and only 12 distinct for 8-point patches
+    grouping = tokenizer.group(points)
+    with th.no_grad():
+        without_grad, _ = tokenizer(points, grouping)
+    with_grad, _ = tokenizer(points, grouping)
+    th.testing.assert_close(with_grad, without_grad, rtol=0, atol=0)
+    with_grad.square().sum().backward()
+    got = {n: p.grad.clone() for n, p in tokenizer.named_parameters()}
+    tokenizer.zero_grad()
+    # the reference: amax's backward, with the same patches
+    centre_index, patch_index = grouping
+    rows = th.arange(3)[:, None]
+    centres = points[rows, centre_index, :3]
+    patches = points[rows[..., None], patch_index]
+    local = th.cat([patches[..., :3] - centres[:, :, None], patches[..., 3:]], dim=-1)
+    reference = tokenizer.point_mlp(local).amax(dim=2) + tokenizer.centre_embedding(centres)
+    reference.square().sum().backward()
+    for name, param in tokenizer.named_parameters():
+        th.testing.assert_close(got[name], param.grad, msg=name)
 
 
 @pytest.mark.parametrize("cls", [PointPatchExtractor, SpatioTemporalPointPatchExtractor])

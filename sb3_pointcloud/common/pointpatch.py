@@ -131,7 +131,12 @@ class PatchTokenizer(nn.Module):
         centres = points[th.arange(b, device=points.device)[:, None], centre_index, :3]  # (B, m, 3)
         patches = points[th.arange(b, device=points.device)[:, None, None], patch_index]  # (B, m, k, C)
         local = th.cat([patches[..., :3] - centres[:, :, None], patches[..., 3:]], dim=-1)
-        tokens = self.point_mlp(local).amax(dim=2)  # (B, m, width)
+        features = self.point_mlp(local)  # (B, m, k, width)
+        # max over the patch. With autograd, ``max`` (one index per patch and channel to backpropagate
+        # through) beats ``amax``, whose backward builds an equality mask over every point; without,
+        # ``amax`` is ~20x faster than ``max`` (which computes the indices). Ties are copies of one point:
+        # the weight gradients are equal either way.
+        tokens = features.max(dim=2).values if th.is_grad_enabled() else features.amax(dim=2)
         return tokens + self.centre_embedding(centres), centres
 
 
