@@ -10,7 +10,14 @@ import pytest
 
 from sb3_pointcloud.envs.ids import PLANET_TASKS
 from sb3_pointcloud.experiments.__main__ import main, select_agents
-from sb3_pointcloud.experiments.configs import EXPERIMENTS, PLANET100K_AGENTS, planet100k_budget, task_label
+from sb3_pointcloud.experiments.configs import (
+    DMC_FEATURES_DIM,
+    EXPERIMENTS,
+    PLANET100K_AGENTS,
+    TEMPORAL_ENCODER_KWARGS,
+    planet100k_budget,
+    task_label,
+)
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
 from sb3_pointcloud.experiments.planet_figure import DRQ_PIXEL_100K, collect, goals, plot, table
 from sb3_pointcloud.experiments.runner import periodic_evaluations, run_dir
@@ -24,7 +31,8 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     budgets |= {"ball_in_cup-catch": 25_000, "finger-spin": 50_000, "walker-walk": 50_000}
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
-    assert len(EXP.agents) == 3 * 6 + 1 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    # three agents per task, the paper-code preset on cartpole-swingup, PointPatch ST on cheetah-run
+    assert len(EXP.agents) == 3 * 6 + 2 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
@@ -35,6 +43,10 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
         encoder = hp["policy_kwargs"]["features_extractor_class"]
         if "CNN" in agent.label:
             assert encoder == "cnn" and "drq.yml" in source and settings["env_kwargs"]["obs_mode"] == "rgb"
+        elif "PointPatch ST" in agent.label:
+            assert task == "cheetah-run" and encoder == "pointpatch_st"
+            kwargs = hp["policy_kwargs"]["features_extractor_kwargs"]
+            assert kwargs == {**TEMPORAL_ENCODER_KWARGS["pointpatch_st"], "features_dim": DMC_FEATURES_DIM}
         else:
             assert encoder == ("pointnet_late" if "late fusion" in agent.label else "pointnet")
             assert hp["policy_kwargs"]["features_extractor_kwargs"]["mlp_dims"] == [32, 64, 128]
@@ -117,3 +129,36 @@ def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(t
     assert figure.stat().st_size > 10_000
     assert (out / "summary.md").exists()
     assert np.isfinite([r["eval_return"] for r in results["cartpole-swingup"]["DrQ CNN RGB 3 frames"]]).all()
+
+
+def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_path):
+    """PointPatch ST (cheetah-run only) gets a column where it ran, and the cheetah-run goal holds the best
+    temporal encoder, late fusion or PointPatch ST, against the CNN."""
+    steps = [2500 * i for i in range(1, 11)]
+
+    def run(value: float) -> dict:
+        return {"eval_return": value, "curve": (steps, [value] * 10)}
+
+    results = {
+        "cheetah-run": {
+            "DrQ PointNet one-hot 3 frames": [run(129)],
+            "DrQ PointNet late fusion 3 frames": [run(50)],
+            "DrQ CNN RGB 3 frames": [run(200), run(220)],
+            "DrQ PointPatch ST 3 frames": [run(240)],
+        },
+        "cartpole-swingup": {"DrQ PointNet one-hot 3 frames": [run(215)]},
+    }
+    random = {"cheetah-run": 11.0, "cartpole-swingup": 113.0}
+    text = table(results, random)
+    assert text.splitlines()[0].split(" | ")[-3] == "DrQ PointPatch ST 3 frames"
+    assert "| cheetah-run | 129 ± 0 (1) | 50 ± 0 (1) | 210 ± 10 (2) | 240 ± 0 (1) |" in text
+    assert "| cartpole-swingup | 215 ± 0 (1) | - | - | - |" in text
+    lines = goals(results, random)
+    assert "cheetah-run: best temporal PointNet (DrQ PointPatch ST) 240 >= CNN 210: met" in lines
+    results["cheetah-run"]["DrQ PointPatch ST 3 frames"] = [run(40)]
+    assert "cheetah-run: best temporal PointNet (DrQ PointNet late fusion) 50 >= CNN 210: not met" in goals(
+        results, random
+    )
+    assert plot(results, random, tmp_path / "curves.png").stat().st_size > 10_000
+    del results["cheetah-run"]["DrQ PointPatch ST 3 frames"]
+    assert "PointPatch" not in table(results, random)

@@ -19,7 +19,13 @@ import numpy as np
 
 from sb3_pointcloud.common.plotting import save_figure
 from sb3_pointcloud.envs.ids import PLANET_TASKS, dmc_env_id
-from sb3_pointcloud.experiments.configs import EXPERIMENTS, PLANET100K_AGENTS, split_task_label, task_label
+from sb3_pointcloud.experiments.configs import (
+    EXPERIMENTS,
+    PLANET100K_AGENTS,
+    PLANET100K_EXTRA_AGENTS,
+    split_task_label,
+    task_label,
+)
 from sb3_pointcloud.experiments.runner import (
     EVAL_SEED,
     RandomAgent,
@@ -85,9 +91,27 @@ def _mean_std(values: list[float]) -> str:
     return f"{np.mean(values):.0f} ± {np.std(values):.0f}" if values else "-"
 
 
+#: The temporal encoders of the table, of which the best is held against the CNN on cheetah-run
+TEMPORAL_AGENTS = ("DrQ PointNet late fusion", "DrQ PointPatch ST")
+#: A colour per agent of the figure
+AGENT_COLORS = {
+    "DrQ PointNet one-hot": "tab:blue",
+    "DrQ PointNet late fusion": "tab:green",
+    "DrQ CNN RGB": "tab:red",
+    "DrQ PointPatch ST": "tab:purple",
+}
+
+
+def agent_names(results: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
+    """The three agents, then the extra ones (:data:`PLANET100K_EXTRA_AGENTS`) that have runs."""
+    extra = [name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents]
+    ran = {agent for by_agent in results.values() for agent in by_agent}
+    return [*PLANET100K_AGENTS, *(name for name in extra if f"{name} 3 frames" in ran)]
+
+
 def table(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str, float]) -> str:
     """Markdown: one row per task, one column per agent (final evaluation, mean ± std and seeds)."""
-    agents = [f"{name} 3 frames" for name in PLANET100K_AGENTS]
+    agents = [f"{name} 3 frames" for name in agent_names(results)]
     header = ["task", *agents, "DrQ pixels 100k (published)", "random policy"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for task in [t for t in DRQ_PIXEL_100K if t in results]:
@@ -118,10 +142,14 @@ def goals(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
             lines.append(
                 f"{task}: one-hot PointNet {value:.0f} >= DrQ pixels {drq:.0f} - {std:.0f}: {verdict}"
             )
-    late, cnn = mean("cheetah-run", "DrQ PointNet late fusion"), mean("cheetah-run", "DrQ CNN RGB")
-    if late is not None and cnn is not None:
+    temporal = {name: mean("cheetah-run", name) for name in TEMPORAL_AGENTS}
+    ran = {name: value for name, value in temporal.items() if value is not None}
+    cnn = mean("cheetah-run", "DrQ CNN RGB")
+    if ran and cnn is not None:
+        best = max(ran, key=lambda name: ran[name])
+        verdict = "met" if ran[best] >= cnn else "not met"
         lines.append(
-            f"cheetah-run: late fusion {late:.0f} >= CNN {cnn:.0f}: {'met' if late >= cnn else 'not met'}"
+            f"cheetah-run: best temporal PointNet ({best}) {ran[best]:.0f} >= CNN {cnn:.0f}: {verdict}"
         )
     for task, by_agent in results.items():
         for agent, runs in by_agent.items():
@@ -149,7 +177,7 @@ def plot(
     cols = min(3, len(tasks))
     rows = -(-len(tasks) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False)
-    colors = dict(zip(PLANET100K_AGENTS, ("tab:blue", "tab:green", "tab:red"), strict=True))
+    colors = {name: AGENT_COLORS[name] for name in agent_names(results)}
     for ax, task in zip(axes.flat, tasks, strict=False):
         for name, color in colors.items():
             curves = [r["curve"] for r in results[task].get(f"{name} 3 frames", []) if "curve" in r]
