@@ -60,14 +60,18 @@ def farthest_point_sampling(xyz: th.Tensor, num_centres: int, valid: th.Tensor |
     xyz = xyz - centroid  # centred: squared distances keep their precision far from the origin
     invalid = th.where(valid, 0.0, -th.inf)
     current = ((xyz**2).sum(dim=-1) + invalid).argmax(dim=1)
-    distance = th.full((b, n), th.inf, device=xyz.device)
-    rows = th.arange(b, device=xyz.device)
+    # one coordinate plane per axis, (3, B, N): each step's squared distances are then three contiguous
+    # elementwise passes (a sum over a last axis of 3 is 4x slower); invalid points start at -inf
+    planes = xyz.permute(2, 0, 1).contiguous()
+    flat = planes.reshape(3, b * n)
+    offsets = th.arange(b, device=xyz.device) * n
+    distance = th.where(valid, th.inf, -th.inf)
     chosen = []
     for _ in range(num_centres):
         chosen.append(current)
-        delta = xyz - xyz[rows, current][:, None]
-        distance = th.minimum(distance, (delta**2).sum(dim=-1))
-        current = (distance + invalid).argmax(dim=1)
+        centre = flat[:, current + offsets]  # (3, B)
+        th.minimum(distance, (planes - centre[:, :, None]).square_().sum(dim=0), out=distance)
+        current = distance.argmax(dim=1)
     return th.stack(chosen, dim=1)
 
 
