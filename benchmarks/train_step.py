@@ -23,7 +23,8 @@ Defaults follow the paper (batch 256, K = M = 2) with 1024-point xyz+rgb clouds 
 
 Usage::
 
-    python benchmarks/train_step.py --threads 2 --steps 2 --warmup 1   # paper sizes, < 5 min on 2 AVX2 cores
+    python benchmarks/train_step.py --threads 2 --steps 2 --warmup 1   # paper sizes, 3.5 min on an idle 2-core AMX
+    #   Xeon with its bf16 lines and the kernel build; 1.5 min without bf16 (docs/sparse_conv.md)
     python benchmarks/train_step.py --batch-size 32 --steps 3 --skip-sparse   # quick CPU check
 """
 
