@@ -23,8 +23,8 @@ Defaults follow the paper (batch 256, K = M = 2) with 1024-point xyz+rgb clouds 
 
 Usage::
 
-    python benchmarks/train_step.py --threads 2 --steps 2 --warmup 1   # paper sizes, 3.5 min on an idle 2-core AMX
-    #   Xeon with its bf16 lines and the kernel build; 1.5 min without bf16 (docs/sparse_conv.md)
+    python benchmarks/train_step.py --threads 2 --steps 2 --warmup 1   # paper sizes; 3.5 min on an idle
+    #   2-core AMX Xeon with its bf16 lines and the kernel build, 1.5 min without bf16 (docs/sparse_conv.md)
     python benchmarks/train_step.py --batch-size 32 --steps 3 --skip-sparse   # quick CPU check
 """
 
@@ -45,6 +45,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 from torch.utils.flop_counter import FlopCounterMode
 
+from sb3_pointcloud.common import precision
 from sb3_pointcloud.common.precision import cpu_has_bf16_units
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
@@ -257,6 +258,8 @@ def time_pointnet(models: Models, dtypes: Sequence[str | None], skip_compile: bo
         if first is not None:
             compiled[dtype] = t
             note += f"; first step {first:.1f} s (compiles)"
+            if precision._compile_failure is not None:  # the compiled passes were wrong or failed
+                note += f"; RAN EAGERLY: {type(precision._compile_failure).__name__}"
         else:
             eager[dtype] = t
         report(name, t, note)

@@ -80,3 +80,52 @@ def test_a_failing_compile_warns_once_and_runs_eagerly(monkeypatch):
         th.testing.assert_close(out, eager(x))
         compiled(x)  # eager from now on, without the failing compile
     assert isinstance(precision._compile_failure, RuntimeError)
+
+
+@pytest.mark.parametrize("wrong", ["out of range", "in range", "not finite"])
+def test_a_wrong_compiled_pass_is_caught_and_the_eager_one_runs(monkeypatch, wrong):
+    """A miscompiled pass (torch 2.13's inductor returned garbage winners and NaN maxima with 2 threads and
+    AVX2 code) is caught by the check against the eager pass: a warning, the eager numbers, eager from then
+    on."""
+    from sb3_pointcloud.common import precision
+
+    def miscompiled(points, layers, out_weight_t, indices):
+        b, n = points.shape[:2]
+        c = out_weight_t.shape[1]
+        if indices:
+            return th.full((b, c), n + 7 if wrong == "out of range" else 0, dtype=th.long)
+        fill = float("nan") if wrong == "not finite" else -5.0
+        return th.full((b, c), fill, dtype=out_weight_t.dtype)
+
+    monkeypatch.setattr(precision, "_compile_failure", None)
+    monkeypatch.setattr(precision, "_verified_compiled", set())
+    monkeypatch.setattr(precision, "_compiled_pool", lambda: miscompiled)
+    eager, compiled = _pair("bf16")
+    x = th.rand(CHUNK, N_POINTS, 6) * 2 - 1
+    with pytest.warns(RuntimeWarning, match="the compiled pass is wrong here"):
+        winners = compiled.argmax_points(x)
+    th.testing.assert_close(winners, eager.argmax_points(x), rtol=0, atol=0)
+    assert isinstance(precision._compile_failure, precision.CompiledPassMismatch)
+    monkeypatch.setattr(precision, "_compile_failure", None)
+    with th.no_grad(), pytest.warns(RuntimeWarning, match="the compiled pass is wrong here"):
+        out = compiled(x)
+    with th.no_grad():
+        th.testing.assert_close(out, eager(x))
+
+
+def test_a_right_compiled_pass_is_checked_once_per_shape(monkeypatch):
+    """The real compiled pass agrees with the eager one: its shape is marked checked, and no warning."""
+    import warnings
+
+    from sb3_pointcloud.common import precision
+
+    monkeypatch.setattr(precision, "_compile_failure", None)
+    monkeypatch.setattr(precision, "_verified_compiled", set())
+    _, compiled = _pair("bf16")
+    x = th.rand(CHUNK, N_POINTS, 6) * 2 - 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        compiled.argmax_points(x)
+        compiled.argmax_points(x)
+    assert precision._compile_failure is None
+    assert {key[3] for key in precision._verified_compiled} == {True}

@@ -97,6 +97,52 @@ def _max_over_points(
 _compiled_max_over_points: Any = None
 #: the first error of a compiled pass, after which every pass runs eagerly
 _compile_failure: Exception | None = None
+#: ``(shape, dtypes, indices)`` of the compiled passes checked against the eager pass (see
+#: :func:`_checked_compiled_pool`)
+_verified_compiled: set[tuple[Any, ...]] = set()
+#: how far a compiled pass's maxima may lie from the eager ones, relative to ``1 + |max|``, per dtype
+_AGREEMENT_TOLERANCE = {th.float32: 1e-4, th.bfloat16: 5e-2}
+
+
+class CompiledPassMismatch(RuntimeError):
+    """A compiled pass disagreed with the eager pass on the same points."""
+
+
+def _checked_compiled_pool(
+    points: th.Tensor, layers: list[tuple[str, tuple[Any, ...]]], out_weight_t: th.Tensor, indices: bool
+) -> th.Tensor:
+    """The compiled :func:`_max_over_points`, checked against the eager pass: every call's result must be
+    plausible (winners in ``[0, N)``, maxima finite where the points are), and the first call of each shape
+    and dtype must agree with the eager features (the maxima, or the eager features at the compiled winners,
+    within rounding: near-ties may pick another point). Otherwise :class:`CompiledPassMismatch`; the
+    caller then runs every pass eagerly. torch 2.13's
+    CPU inductor was seen to return garbage winners and NaN maxima for this graph with 2 threads and AVX2
+    code (``ATEN_CPU_CAPABILITY=avx2`` on an AVX512 CPU), so a compiled pass is never trusted unchecked."""
+    result = _compiled_pool()(points, layers, out_weight_t, indices)
+    b, n, _ = points.shape
+    if not bool(
+        th.isfinite(points).all()
+    ):  # nothing to hold it against (the eager pass is not finite either)
+        return result
+    if indices:
+        plausible = bool(((result >= 0) & (result < n)).all())
+    else:
+        plausible = bool(th.isfinite(result).all())
+    key = (tuple(points.shape), points.dtype, out_weight_t.dtype, indices)
+    if plausible and key in _verified_compiled:
+        return result
+    if plausible:
+        features = _mlp_in_one_dtype(points.reshape(b * n, -1), layers, out_weight_t).reshape(b, n, -1)
+        maxima = features.amax(dim=1).float()
+        got = features.gather(1, result[:, None, :]).squeeze(1).float() if indices else result.float()
+        tolerance = _AGREEMENT_TOLERANCE.get(out_weight_t.dtype, 5e-2) * (1 + maxima.abs())
+        if bool(((got - maxima).abs() <= tolerance).all()):
+            _verified_compiled.add(key)
+            return result
+    raise CompiledPassMismatch(
+        f"the compiled pass over {tuple(points.shape)} {points.dtype} points disagrees with the eager pass "
+        f"({'winners' if indices else 'maxima'}{'' if plausible else ' out of range or not finite'})"
+    )
 
 
 def _compiled_pool() -> Any:
@@ -158,13 +204,18 @@ class LowPrecisionMLP:
         with th.autocast(device_type=points.device.type, enabled=False):
             if use_compiled and _compile_failure is None:
                 try:
-                    return _compiled_pool()(points, self.layers, self.out_weight_t, indices)
-                except Exception as error:  # no working toolchain (e.g. Python headers missing): run eagerly
-                    _compile_failure = error
+                    return _checked_compiled_pool(points, self.layers, self.out_weight_t, indices)
+                except Exception as error:  # no working toolchain (e.g. Python headers missing), or a
+                    _compile_failure = error  # miscompiled pass: run eagerly
+                    if isinstance(error, CompiledPassMismatch):
+                        cause = f"the compiled pass is wrong here ({error}); a torch / inductor bug"
+                    else:
+                        cause = f"torch.compile failed ({type(error).__name__}: {error})"
+                        cause += "; install a C++ compiler and the Python headers"
                     warnings.warn(
-                        f"compile_passes: torch.compile failed ({type(error).__name__}: {error}); PointNet's "
-                        "passes run eagerly from now on (same numbers, slower). Install a C++ compiler and "
-                        "the Python headers, or pass features_extractor_kwargs=dict(compile_passes=False).",
+                        f"compile_passes: {cause}. PointNet's passes run eagerly from now on (the right "
+                        "numbers, slower); features_extractor_kwargs=dict(compile_passes=False) says so "
+                        "up front.",
                         RuntimeWarning,
                         stacklevel=2,
                     )
