@@ -155,6 +155,8 @@ def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_
     assert "| cartpole-swingup | 215 ± 0 (1) | - | - | - |" in text
     lines = goals(results, random)
     assert "cheetah-run: best temporal PointNet (DrQ PointPatch ST) 240 >= CNN 210: met" in lines
+    assert "cheetah-run DrQ PointPatch ST 3 frames: 240 vs random 11: above the random level" in lines
+    assert not any(line.startswith("cheetah-run DrQ CNN RGB") for line in lines)
     results["cheetah-run"]["DrQ PointPatch ST 3 frames"] = [run(40)]
     assert "cheetah-run: best temporal PointNet (DrQ PointNet late fusion) 50 >= CNN 210: not met" in goals(
         results, random

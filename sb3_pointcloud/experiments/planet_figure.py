@@ -153,7 +153,7 @@ def goals(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
         )
     for task, by_agent in results.items():
         for agent, runs in by_agent.items():
-            if "PointNet" in agent:
+            if "CNN" not in agent:  # every point-cloud agent
                 value = float(np.mean([r["eval_return"] for r in runs]))
                 above = value > random[task] + 0.05 * (1000 - random[task])
                 lines.append(
@@ -201,7 +201,8 @@ def plot(
         ax.set_xlim(0, 105_000)
     for ax in list(axes.flat)[len(tasks) :]:
         ax.axis("off")
-    axes.flat[0].legend(fontsize=7, loc="upper left")
+    for ax in list(axes.flat)[: len(tasks)]:  # each panel names its own agents and their seeds
+        ax.legend(fontsize=6, loc="upper left")
     fig.suptitle("PlaNet-100k on a 2-core CPU\nmean ± std over seeds (their number in brackets)", fontsize=9)
     return save_figure(fig, path, dpi=110)
 
