@@ -177,6 +177,18 @@ def test_a_grid_run_in_parts_keeps_one_summary(tmp_path, zoo_dir):
     assert "| A | 1 | 200 |" in (out / "summary.md").read_text()
 
 
+def test_finished_runs_without_their_monitor_file_are_summarised(tmp_path, zoo_dir):
+    """A run restored from committed results (done.json and config.json only) beside a new one: the summary
+    counts both seeds, the figure draws the run that has its monitor file."""
+    exp = fast_experiment()
+    out = tmp_path / "restored"
+    run_experiment(exp, out, jobs=1, zoo_dir=zoo_dir, log=lambda _: None)
+    (run_dir(out, exp.agents[0], 0) / "train.monitor.csv").unlink()
+    run_experiment(exp, out, jobs=1, zoo_dir=zoo_dir, log=lambda _: None)  # both done: only the summary
+    assert "| Fast SAC | 2 | 200 |" in (out / "summary.md").read_text()
+    assert (out / "learning_curves.png").stat().st_size > 0
+
+
 def test_parallel_jobs(tmp_path, zoo_dir):
     exp = fast_experiment()
     status = run_experiment(exp, tmp_path / "p", jobs=2, zoo_dir=zoo_dir, log=lambda _: None)

@@ -486,7 +486,10 @@ def summarize(exp: ExperimentConfig, out: str | os.PathLike, seeds: int) -> dict
 
     out = Path(out)
     results = collect_results(exp, out, seeds)
-    curves = {label: [Path(r["path"]) / MONITOR for r in rs] for label, rs in results.items() if rs}
+    # runs restored from committed results keep done.json but no monitor file: in the table, not the figure
+    monitors = {label: [Path(r["path"]) / MONITOR for r in rs] for label, rs in results.items()}
+    curves = {label: [m for m in ms if m.exists()] for label, ms in monitors.items()}
+    curves = {label: ms for label, ms in curves.items() if ms}
     figure = None
     references = random_reference(exp, out)
     if curves:
