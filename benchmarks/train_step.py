@@ -46,7 +46,6 @@ from stable_baselines3.common.logger import Logger
 from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_pointcloud.common import precision
-from sb3_pointcloud.common.precision import cpu_has_bf16_units
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
@@ -315,7 +314,7 @@ def main() -> None:
         "cuda" if args.device == "auto" and th.cuda.is_available() else args.device.replace("auto", "cpu")
     )
     start = time.perf_counter()
-    native_bf16 = device.type == "cuda" or cpu_has_bf16_units()
+    native_bf16 = device.type == "cuda" or precision.cpu_has_bf16_units()
     with_bf16 = args.bf16 if args.bf16 is not None else native_bf16
     if with_bf16:
         bf16_note = "yes" if native_bf16 else "yes (--bf16: emulated, no bf16 units)"

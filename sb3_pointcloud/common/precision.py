@@ -114,16 +114,14 @@ def _checked_compiled_pool(
     """The compiled :func:`_max_over_points`, checked against the eager pass: every call's result must be
     plausible (winners in ``[0, N)``, maxima finite where the points are), and the first call of each shape
     and dtype must agree with the eager features (the maxima, or the eager features at the compiled winners,
-    within rounding: near-ties may pick another point). Otherwise :class:`CompiledPassMismatch`; the
-    caller then runs every pass eagerly. torch 2.13's
-    CPU inductor was seen to return garbage winners and NaN maxima for this graph with 2 threads and AVX2
-    code (``ATEN_CPU_CAPABILITY=avx2`` on an AVX512 CPU), so a compiled pass is never trusted unchecked."""
+    within rounding: near-ties may pick another point). Otherwise :class:`CompiledPassMismatch`, and the
+    caller runs every pass eagerly. torch 2.13's CPU inductor was seen to return garbage winners and NaN
+    maxima for this graph with 2 threads and AVX2 code (``ATEN_CPU_CAPABILITY=avx2`` on an AVX512 CPU), so
+    a compiled pass is never trusted unchecked."""
     result = _compiled_pool()(points, layers, out_weight_t, indices)
     b, n, _ = points.shape
-    if not bool(
-        th.isfinite(points).all()
-    ):  # nothing to hold it against (the eager pass is not finite either)
-        return result
+    if not bool(th.isfinite(points).all()):
+        return result  # nothing to hold it against: the eager pass is not finite either
     if indices:
         plausible = bool(((result >= 0) & (result < n)).all())
     else:

@@ -488,8 +488,7 @@ def summarize(exp: ExperimentConfig, out: str | os.PathLike, seeds: int) -> dict
     results = collect_results(exp, out, seeds)
     # runs restored from committed results keep done.json but no monitor file: in the table, not the figure
     monitors = {label: [Path(r["path"]) / MONITOR for r in rs] for label, rs in results.items()}
-    curves = {label: [m for m in ms if m.exists()] for label, ms in monitors.items()}
-    curves = {label: ms for label, ms in curves.items() if ms}
+    curves = {label: found for label, ms in monitors.items() if (found := [m for m in ms if m.exists()])}
     figure = None
     references = random_reference(exp, out)
     if curves:
