@@ -3,7 +3,8 @@
 ``python benchmarks/planet100k_speed.py --task cheetah-run --steps 500``
 
 Each agent of the ``planet-100k`` experiment (its CPU sizes: batch 32, K = M = 1, 256 x 256 heads, PointNet
-[32, 64, 128], 3 frames) acts ``--warmup`` steps (warm-up, not timed), then ``--steps`` agent steps of one env
+[32, 64, 128], 3 frames) acts ``--warmup`` steps (warm-up, not timed), takes ``--warm-updates`` steps with
+updates (not timed: the first updates compile PointNet's passes), then ``--steps`` agent steps of one env
 step plus one gradient update each, as in training, in this process with ``--threads`` torch threads. It
 prints, as soon as each agent is measured, the agent steps per second and their split, in ms per step:
 
@@ -12,7 +13,9 @@ prints, as soon as each agent is measured, the agent steps per second and their 
   CNN, the image conversion;
 - ``policy``: choosing the action (``predict``: obs to tensor, encoder, actor);
 - ``update``: one DrQ update (``train``: replay sampling, critic, actor and temperature steps, target update);
-- ``other``: the rest: physics, frame stacking, the replay ``add``, SB3's per-step Python.
+- ``other``: the rest: physics, frame stacking, the replay ``add``, SB3's per-step Python;
+- ``cpu``: the process's CPU time per step (with one thread, about the wall time unless it was preempted:
+  the steadier figure beside another run).
 
 The issue's conditions are one thread with another run on the other core (``--threads 1`` beside a
 running experiment).
@@ -95,16 +98,20 @@ class _StartClock(BaseCallback):
 
     def __init__(self, timers: Timers, warmup: int):
         super().__init__()
-        self.timers, self.warmup, self.start = timers, warmup, 0.0
+        self.timers, self.warmup, self.start, self.cpu_start = timers, warmup, 0.0, 0.0
 
     def _on_step(self) -> bool:
         if self.num_timesteps == self.warmup:
-            self.timers.on, self.start = True, time.perf_counter()
+            self.timers.on, self.start, self.cpu_start = True, time.perf_counter(), time.process_time()
         return True
 
 
-def measure(agent: Any, warmup: int, steps: int, device: str) -> dict[str, float]:
-    """Steps per second and the ms per step of each part, for ``steps`` steps after ``warmup``."""
+def measure(agent: Any, warmup: int, steps: int, device: str, warm_updates: int = 20) -> dict[str, float]:
+    """Steps per second and the ms per step of each part, for ``steps`` steps after ``warmup`` acting steps
+    and ``warm_updates`` untimed steps with updates (the first updates compile PointNet's passes and check
+    them against the eager ones: seconds that a 25k-step run pays once). ``cpu`` is the process's CPU time
+    per step: above the wall time with several threads; near it with one, unless the process was
+    preempted (then the wall time is the noisier figure)."""
     hp, settings, _ = agent_hyperparams(agent)
     hp["learning_starts"] = warmup
     env = make_env(agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
@@ -114,14 +121,14 @@ def measure(agent: Any, warmup: int, steps: int, device: str) -> dict[str, float
     model = get_algo(agent.algo)(policy, env, seed=0, device=device, verbose=0, **hp)
     model.predict = timers.wrap("policy", model.predict)  # type: ignore[method-assign]
     model.train = timers.wrap("update", model.train)  # type: ignore[method-assign]
-    clock = _StartClock(timers, warmup)
-    model.learn(warmup + steps, callback=clock)
-    wall = time.perf_counter() - clock.start
+    clock = _StartClock(timers, warmup + warm_updates)
+    model.learn(warmup + warm_updates + steps, callback=clock)
+    wall, cpu = time.perf_counter() - clock.start, time.process_time() - clock.cpu_start
     env.close()
     dmc.frame_to_image = _FRAME_TO_IMAGE
     ms = {part: 1e3 * timers.seconds[part] / steps for part in PARTS}
     ms["other"] = 1e3 * wall / steps - sum(ms.values())
-    return {"steps_per_s": steps / wall, **ms}
+    return {"steps_per_s": steps / wall, **ms, "cpu": 1e3 * cpu / steps}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -131,6 +138,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--task", default="cheetah-run", help="a PlaNet task, e.g. cheetah-run")
     parser.add_argument("--agents", default=None, help="comma-separated agents (default: the three)")
     parser.add_argument("--warmup", type=int, default=100, help="untimed acting steps (learning_starts)")
+    parser.add_argument(
+        "--warm-updates", type=int, default=20, help="untimed steps with updates after --warmup (compiles)"
+    )
     parser.add_argument("--steps", type=int, default=500, help="timed steps, each with one update")
     parser.add_argument("--hp", nargs="*", default=[], help="KEY=VALUE overrides for every agent")
     parser.add_argument("--threads", type=int, default=1)
@@ -143,12 +153,14 @@ def main(argv: list[str] | None = None) -> None:
     except ValueError as error:
         parser.error(str(error))
     print(
-        f"{args.task}, {args.steps} steps after {args.warmup}, {args.threads} thread(s), ms per agent step:"
+        f"{args.task}, {args.steps} steps after {args.warmup} + {args.warm_updates}, "
+        f"{args.threads} thread(s), ms per agent step:"
     )
-    print(f"{'agent':<44} {'steps/s':>8} " + " ".join(f"{p:>7}" for p in (*PARTS, "other")), flush=True)
+    columns = (*PARTS, "other", "cpu")
+    print(f"{'agent':<44} {'steps/s':>8} " + " ".join(f"{p:>7}" for p in columns), flush=True)
     for agent in agents:
-        r = measure(agent, args.warmup, args.steps, args.device)
-        parts = " ".join(f"{r[p]:7.1f}" for p in (*PARTS, "other"))
+        r = measure(agent, args.warmup, args.steps, args.device, args.warm_updates)
+        parts = " ".join(f"{r[p]:7.1f}" for p in columns)
         print(f"{agent.label:<44} {r['steps_per_s']:8.2f} {parts}", flush=True)
 
 

@@ -216,3 +216,22 @@ def test_each_extractor_gives_features_or_a_value_error(name):
                 assert tuple(batch.shape[1:]) == space.shape
 
     fuzz()
+
+
+@pytest.mark.parametrize("dtype", [th.float32, th.float64, th.bfloat16, th.float16])
+def test_all_finite_finds_every_nan_and_inf(dtype):
+    """The min / max reduction behind every tensor finite-check sees a bad value wherever it lies (vector
+    lanes and tails, non-contiguous views), as ``isfinite(...).all()`` does."""
+    from sb3_pointcloud.common.checks import all_finite
+
+    assert all_finite(th.randn(3, 5, dtype=dtype)) and all_finite(th.empty(0, dtype=dtype))
+    assert all_finite(th.tensor([1, 2])) and all_finite(th.full((4,), 6.0e4, dtype=dtype))
+    for n in (1, 7, 16, 17, 33, 1023):
+        for position in {0, n // 2, n - 1}:
+            for bad in (float("nan"), float("inf"), -float("inf")):
+                values = th.randn(n, dtype=dtype)
+                values[position] = bad
+                assert not all_finite(values), (n, position, bad)
+    values = th.randn(4, 33, 9, dtype=dtype)
+    values[2, 31, 7] = float("nan")
+    assert not all_finite(values.transpose(0, 2)) and not all_finite(values[:, 30:, 5:])

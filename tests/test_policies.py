@@ -56,6 +56,44 @@ def test_share_features_extractor():
     assert model.actor.features_extractor is model.critic.features_extractor
 
 
+def _optimizer_flags(model) -> set[tuple]:
+    optimizers = [model.actor.optimizer, model.critic.optimizer]
+    return {(g.get("fused"), g.get("foreach")) for o in optimizers for g in o.param_groups}
+
+
+def test_adam_is_fused_unless_the_user_says_otherwise():
+    def sac(**policy_kwargs):
+        return SAC(
+            "PointCloudPolicy", make_env("box"), policy_kwargs=dict(net_arch=[16], **policy_kwargs), **TINY
+        )
+
+    model = sac()
+    assert _optimizer_flags(model) == {(True, None)}
+    model.learn(8)  # the fused step runs (on this device)
+    assert _optimizer_flags(sac(optimizer_kwargs=dict(fused=False))) == {(False, None)}
+    assert _optimizer_flags(sac(optimizer_kwargs=dict(foreach=True))) == {(None, True)}
+    # other optimizers get nothing they may not accept
+    assert _optimizer_flags(sac(optimizer_class=th.optim.SGD)) == {(None, None)}
+
+
+def test_the_fused_adam_step_is_the_per_tensor_step():
+    from sb3_pointcloud.common.policies import fused_adam_kwargs
+
+    th.manual_seed(0)
+    params = [th.randn(s, requires_grad=True) for s in [(7, 5), (5,), (64, 33), (1,)]]
+    copies = [p.detach().clone().requires_grad_() for p in params]
+    fused = th.optim.Adam(params, lr=1e-2, **fused_adam_kwargs(th.optim.Adam, None))
+    plain = th.optim.Adam(copies, lr=1e-2, foreach=False)
+    for _ in range(5):
+        grads = [th.randn_like(p) for p in params]
+        for group, optimizer in ((params, fused), (copies, plain)):
+            for p, g in zip(group, grads, strict=True):
+                p.grad = g.clone()
+            optimizer.step()
+    for p, q in zip(params, copies, strict=True):
+        th.testing.assert_close(p, q, rtol=1e-6, atol=1e-7)
+
+
 @pytest.mark.parametrize(
     "kind,extractor",
     [("box", "pointnet"), ("box", "sparseconv"), ("dict", "pointnet"), ("dict", "sparseconv")],

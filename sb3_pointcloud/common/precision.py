@@ -18,6 +18,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_pointcloud.common.checks import all_finite
+
 #: ``mixed_precision`` names and the autocast dtype of each
 MIXED_PRECISION_DTYPES: dict[str, th.dtype] = {"bf16": th.bfloat16}
 
@@ -120,12 +122,12 @@ def _checked_compiled_pool(
     a compiled pass is never trusted unchecked."""
     result = _compiled_pool()(points, layers, out_weight_t, indices)
     b, n, _ = points.shape
-    if not bool(th.isfinite(points).all()):
+    if not all_finite(points):
         return result  # nothing to hold it against: the eager pass is not finite either
     if indices:
         plausible = bool(((result >= 0) & (result < n)).all())
     else:
-        plausible = bool(th.isfinite(result).all())
+        plausible = all_finite(result)
     key = (tuple(points.shape), points.dtype, out_weight_t.dtype, indices)
     if plausible and key in _verified_compiled:
         return result

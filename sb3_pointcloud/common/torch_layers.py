@@ -26,6 +26,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from sb3_pointcloud.common import sparse_conv as sc
+from sb3_pointcloud.common.checks import all_finite
 from sb3_pointcloud.common.precision import (
     AUTO_PRECISION,
     MIXED_PRECISION_DTYPES,
@@ -338,7 +339,7 @@ class SparseConvExtractor(BaseFeaturesExtractor):
     def voxel_grid(self, points: th.Tensor) -> sc.VoxelGrid:
         """Voxels of a batch of ``(B, N, C)`` clouds (xyz first)."""
         b, n, _ = points.shape
-        if not th.isfinite(points[..., :3]).all():
+        if not all_finite(points[..., :3]):
             raise ValueError(f"{type(self).__name__}: NaN / inf point coordinates cannot be voxelised")
         coords = th.floor(points[..., :3].reshape(b * n, 3) / self.voxel_size)
         batch_index = th.arange(b, device=points.device).repeat_interleave(n)
