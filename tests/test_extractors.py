@@ -47,6 +47,19 @@ def test_cnn_shapes():
     assert DrQCNNExtractor(rgbd).head[0].in_features == 32 * 35 * 35  # DrQ's 84x84 encoder
 
 
+def test_the_cnn_runs_channels_last_on_cpu_with_the_numbers_and_gradients_of_the_plain_convs():
+    th.manual_seed(0)
+    ext = DrQCNNExtractor(spaces.Box(0, 255, (9, 84, 84), np.uint8), features_dim=50)
+    images = th.rand(3, 9, 84, 84)
+    fast = ext(images)
+    (fast_grads,) = [th.autograd.grad(fast.square().sum(), ext.convs[0].weight)]
+    plain = ext.head(ext.convs(images))  # the module chain, NCHW
+    (plain_grads,) = [th.autograd.grad(plain.square().sum(), ext.convs[0].weight)]
+    th.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-5)
+    th.testing.assert_close(fast_grads, plain_grads, rtol=1e-4, atol=1e-5)
+    assert ext.convs[0].weight.is_contiguous()  # the parameters keep their layout
+
+
 @pytest.mark.parametrize(
     "visual,visual_cls,kwargs",
     [(CLOUD, None, {}), (CLOUD, "sparseconv", SMALL_SPARSE), (IMAGE, None, {})],

@@ -542,8 +542,26 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
             layers.append(nn.Tanh())
         self.head = nn.Sequential(*layers)
 
+    def conv_features(self, observations: th.Tensor) -> th.Tensor:
+        """The flattened conv features, ``(B, n_flatten)`` in ``(C, H, W)`` order. On CPU the convolutions
+        run channels-last (the input and each weight, a few KB, reordered per call): oneDNN's NHWC kernels
+        are 1.2x (fp32) to 1.4x (bf16) faster forward and backward at 32 x 9 x 84 x 84 on one core, with the
+        same numbers to rounding; the parameters keep their layout."""
+        if observations.device.type != "cpu":
+            return self.convs(observations)
+        h = observations.contiguous(memory_format=th.channels_last)
+        for layer in self.convs:
+            if isinstance(layer, nn.Conv2d):
+                weight = layer.weight.contiguous(memory_format=th.channels_last)
+                h = layer._conv_forward(h, weight, layer.bias)
+            elif isinstance(layer, nn.Flatten):
+                h = layer(h.contiguous())  # back to (C, H, W) order, as the head was sized
+            else:
+                h = layer(h)
+        return h
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__)
         with autocast(self.mixed_precision, observations.device):
-            features = self.head(self.convs(observations))
+            features = self.head(self.conv_features(observations))
         return features.float()
