@@ -31,8 +31,9 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     budgets |= {"ball_in_cup-catch": 25_000, "finger-spin": 50_000, "walker-walk": 50_000}
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
-    # three agents per task, the paper-code preset on cartpole-swingup, PointPatch ST on cheetah-run
-    assert len(EXP.agents) == 3 * 6 + 2 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    # three agents per task, the paper-code preset on cartpole-swingup, PointPatch ST and the bf16 CNN on
+    # cheetah-run
+    assert len(EXP.agents) == 3 * 6 + 3 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
@@ -43,6 +44,9 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
         encoder = hp["policy_kwargs"]["features_extractor_class"]
         if "CNN" in agent.label:
             assert encoder == "cnn" and "drq.yml" in source and settings["env_kwargs"]["obs_mode"] == "rgb"
+            bf16 = "bf16" in agent.label
+            assert hp["policy_kwargs"].get("mixed_precision") == ("bf16" if bf16 else None)
+            assert not bf16 or task == "cheetah-run"
         elif "PointPatch ST" in agent.label:
             assert task == "cheetah-run" and encoder == "pointpatch_st"
             kwargs = hp["policy_kwargs"]["features_extractor_kwargs"]

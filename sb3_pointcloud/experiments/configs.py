@@ -378,8 +378,18 @@ PLANET100K_AGENTS = {
     "DrQ CNN RGB": ("rgb", None),
 }
 #: Beyond the three, on the task of the paper's open problem only: the spatio-temporal point-patch
-#: transformer (issue 25), at the temporal experiments' CPU sizes (:data:`TEMPORAL_ENCODER_KWARGS`)
-PLANET100K_EXTRA_AGENTS = {("cheetah", "run"): {"DrQ PointPatch ST": ("pointcloud", "pointpatch_st")}}
+#: transformer (issue 25), at the temporal experiments' CPU sizes (:data:`TEMPORAL_ENCODER_KWARGS`), and the
+#: CNN in bf16 (2.2x faster on a CPU with bf16 units; its learning against the fp32 CNN's is what it measures)
+PLANET100K_EXTRA_AGENTS = {
+    ("cheetah", "run"): {
+        "DrQ PointPatch ST": ("pointcloud", "pointpatch_st"),
+        "DrQ CNN RGB bf16": ("rgb", None),
+    }
+}
+#: Overrides of an extra agent beyond its encoder's sizes
+PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
+    "DrQ CNN RGB bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
+}
 #: CPU sizes shared by the three agents (the multi-step experiment's: batch 32, K = M = 1, 256 x 256 heads,
 #: PointNet [32, 64, 128]; the CNN keeps DrQ's encoder); the buffer holds the whole 100k-step run
 PLANET100K_CPU_OVERRIDES: dict[str, Any] = {
@@ -428,6 +438,7 @@ def _planet100k_agents() -> list[AgentConfig]:
                 sizes = merge_overrides(
                     PLANET100K_CPU_OVERRIDES, temporal_encoder_overrides(encoder, DMC_FEATURES_DIM)
                 )
+            sizes = merge_overrides(sizes, PLANET100K_EXTRA_OVERRIDES.get(name, {}))
             agent.overrides = merge_overrides(agent.overrides, {**sizes, "buffer_size": budget})
             agent.timesteps = budget
             agents.append(agent)

@@ -99,6 +99,7 @@ AGENT_COLORS = {
     "DrQ PointNet late fusion": "tab:green",
     "DrQ CNN RGB": "tab:red",
     "DrQ PointPatch ST": "tab:purple",
+    "DrQ CNN RGB bf16": "tab:orange",
 }
 
 
