@@ -1,0 +1,100 @@
+"""How well each encoder's features carry Reacher3D's agent-to-target offset, learned supervised.
+
+``python benchmarks/encoder_probe.py --samples 3000 --steps 1500``
+
+A diagnostic for issue 25's Reacher3D regression (DrQ PointPatch ST 2.90 m against DrQ PointNet's 2.15 m
+after 3000 RL steps): is the encoder unable to represent where the target is relative to the agent, or is
+it something of the RL loop? Clouds of ``--samples`` Reacher3D resets (the experiments' CPU camera,
+42 x 42; 128 points, padded by repetition) are labelled with ``target - agent`` (metres). Each encoder, with
+the experiments' kwargs and ``features_dim=128``, plus a ReLU-MLP head (256) regresses the offset from the
+cloud with Adam (``--lr``; DrQ's Reacher3D runs use 1e-3), batch 32, for ``--steps`` steps; the test RMSE
+over a held-out sixth of the clouds is printed every third of the run. The bandit's return is minus the
+distance left, so an encoder whose offset RMSE is ``r`` metres lets a perfect actor end ~``r`` from the
+target.
+
+Paper: https://arxiv.org/abs/2306.06799; PointPatchRL: https://arxiv.org/abs/2410.18800
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch as th
+
+from sb3_pointcloud.common.extractors import get_extractor_class
+from sb3_pointcloud.envs.reacher3d import make_reacher3d
+from sb3_pointcloud.experiments.configs import REACHER3D_CPU_ENV_KWARGS, TEMPORAL_ENCODER_KWARGS
+
+#: The encoders of the ``reacher3d`` / ``temporal`` experiments' Reacher3D agents
+ENCODERS = {
+    "pointnet": dict(mlp_dims=[32, 64, 128]),
+    "pointpatch_st": TEMPORAL_ENCODER_KWARGS["pointpatch_st"],
+}
+
+
+def offsets_dataset(samples: int) -> tuple[th.Tensor, th.Tensor, np.ndarray]:
+    """Clouds ``(S, 128, 6)``, offsets ``target - agent`` ``(S, 3)`` in metres, distinct points per cloud."""
+    env = make_reacher3d("pointcloud", **REACHER3D_CPU_ENV_KWARGS)
+    clouds, offsets = [], []
+    for seed in range(samples):
+        obs, _ = env.reset(seed=seed)
+        clouds.append(obs)
+        offsets.append(env.unwrapped.target_pos - env.unwrapped.agent_pos)
+    env.close()
+    distinct = np.array([len(np.unique(c, axis=0)) for c in clouds])
+    return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(offsets, np.float32)), distinct
+
+
+def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space) -> list[float]:
+    """Test RMSE (m) of the offset after each third of ``steps`` supervised steps."""
+    th.manual_seed(0)
+    encoder = get_extractor_class(name)(space, 128, **ENCODERS[name])
+    head = th.nn.Sequential(th.nn.ReLU(), th.nn.Linear(128, 256), th.nn.ReLU(), th.nn.Linear(256, 3))
+    optimizer = th.optim.Adam([*encoder.parameters(), *head.parameters()], lr=lr)
+    n_test = max(1, len(clouds) // 6)
+    generator = th.Generator().manual_seed(0)
+    scale = 10.0  # offsets are up to 15 m: regress them in units of 10 m
+    rmse = []
+    for step in range(1, steps + 1):
+        batch = th.randint(n_test, len(clouds), (32,), generator=generator)
+        loss = (head(encoder(clouds[batch])) - offsets[batch] / scale).square().mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step % max(1, steps // 3) == 0 or step == steps:
+            with th.no_grad():
+                error = head(encoder(clouds[:n_test])) * scale - offsets[:n_test]
+            rmse.append(float(error.square().sum(dim=-1).mean().sqrt()))
+    return rmse
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--samples", type=int, default=3000)
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    th.set_num_threads(args.threads)
+    clouds, offsets, distinct = offsets_dataset(args.samples)
+    space = make_reacher3d("pointcloud", **REACHER3D_CPU_ENV_KWARGS).observation_space
+    print(
+        f"Reacher3D offsets, {args.samples} clouds (distinct points per cloud: median "
+        f"{np.median(distinct):.0f}, min {distinct.min()}), {args.steps} steps at lr {args.lr:g}, "
+        "test RMSE (m) after each third:",
+        flush=True,
+    )
+    for name in args.encoders.split(","):
+        start = time.perf_counter()
+        rmse = probe(name, clouds, offsets, args.steps, args.lr, space)
+        curve = " ".join(f"{v:5.2f}" for v in rmse)
+        print(f"  {name:<16}{curve}   ({time.perf_counter() - start:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,21 @@
+"""``benchmarks/encoder_probe.py`` at a tiny budget: a header and one RMSE curve per encoder."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_encoder_probe_prints_a_test_rmse_curve_per_encoder():
+    cmd = [sys.executable, "benchmarks/encoder_probe.py", "--samples", "24", "--steps", "3"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300, check=True)
+    lines = run.stdout.splitlines()
+    assert lines[0].startswith("Reacher3D offsets, 24 clouds (distinct points per cloud: median"), run.stdout
+    rows = {line.split()[0]: line.split() for line in lines[1:]}
+    assert set(rows) == {"pointnet", "pointpatch_st"}, run.stdout
+    for row in rows.values():
+        rmse = [float(v) for v in row[1:4]]
+        assert all(0 < v < 30 for v in rmse), row  # metres, offsets are 5-15 m long
