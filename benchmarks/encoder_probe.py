@@ -12,6 +12,12 @@ over a held-out sixth of the clouds is printed every third of the run. The bandi
 distance left, so an encoder whose offset RMSE is ``r`` metres lets a perfect actor end ~``r`` from the
 target.
 
+``--critic`` probes what DrQ's critic learns instead: the encoder and a Q head (features and action ->
+256 -> 256 -> 1) regress the bandit's reward ``-||offset - 20 a||`` of uniform random actions (the episode
+ends after one step, so that reward is the critic's TD target), and what is printed is the distance left by
+the best of 1024 fixed random actions under the learned Q, over the held-out clouds (the candidates alone
+limit it to roughly 1-2 m).
+
 Paper: https://arxiv.org/abs/2306.06799; PointPatchRL: https://arxiv.org/abs/2410.18800
 """
 
@@ -27,6 +33,8 @@ from sb3_pointcloud.common.extractors import get_extractor_class
 from sb3_pointcloud.envs.reacher3d import make_reacher3d
 from sb3_pointcloud.experiments.configs import REACHER3D_CPU_ENV_KWARGS, TEMPORAL_ENCODER_KWARGS
 
+#: Reacher3D's ``action_scale``: an action moves the agent by 20 * a metres
+ACTION_SCALE = 20.0
 #: The encoders of the ``reacher3d`` / ``temporal`` experiments' Reacher3D agents
 ENCODERS = {
     "pointnet": dict(mlp_dims=[32, 64, 128]),
@@ -70,6 +78,40 @@ def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: floa
     return rmse
 
 
+def probe_critic(
+    name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space
+) -> list[float]:
+    """Distance (m) left by the learned Q's best of 1024 random actions, after each third of ``steps``."""
+    th.manual_seed(0)
+    encoder = get_extractor_class(name)(space, 128, **ENCODERS[name])
+    q_head = th.nn.Sequential(
+        th.nn.Linear(128 + 3, 256), th.nn.ReLU(), th.nn.Linear(256, 256), th.nn.ReLU(), th.nn.Linear(256, 1)
+    )
+    optimizer = th.optim.Adam([*encoder.parameters(), *q_head.parameters()], lr=lr)
+    n_test = max(1, len(clouds) // 6)
+    generator = th.Generator().manual_seed(0)
+    candidates = th.rand(1024, 3, generator=th.Generator().manual_seed(1)) * 2 - 1
+    distance_left = []
+    for step in range(1, steps + 1):
+        batch = th.randint(n_test, len(clouds), (32,), generator=generator)
+        actions = th.rand(32, 3, generator=generator) * 2 - 1
+        reward = -(offsets[batch] - ACTION_SCALE * actions).norm(dim=-1, keepdim=True)
+        loss = (q_head(th.cat([encoder(clouds[batch]), actions], dim=-1)) - reward).square().mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step % max(1, steps // 3) == 0 or step == steps:
+            with th.no_grad():
+                features = encoder(clouds[:n_test])  # (T, 128) against (1024, 3) candidates
+                pairs = th.cat(
+                    [features[:, None].expand(-1, len(candidates), -1), candidates.expand(n_test, -1, -1)], -1
+                )
+                best = candidates[q_head(pairs).squeeze(-1).argmax(dim=1)]
+                left = (offsets[:n_test] - ACTION_SCALE * best).norm(dim=-1).mean()
+            distance_left.append(float(left))
+    return distance_left
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -79,6 +121,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--critic", action="store_true", help="probe a Q head on random actions instead")
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     clouds, offsets, distinct = offsets_dataset(args.samples)
@@ -86,12 +129,14 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"Reacher3D offsets, {args.samples} clouds (distinct points per cloud: median "
         f"{np.median(distinct):.0f}, min {distinct.min()}), {args.steps} steps at lr {args.lr:g}, "
-        "test RMSE (m) after each third:",
+        + ("distance left by the critic's best action (m)" if args.critic else "test RMSE (m)")
+        + " after each third:",
         flush=True,
     )
     for name in args.encoders.split(","):
         start = time.perf_counter()
-        rmse = probe(name, clouds, offsets, args.steps, args.lr, space)
+        run = probe_critic if args.critic else probe
+        rmse = run(name, clouds, offsets, args.steps, args.lr, space)
         curve = " ".join(f"{v:5.2f}" for v in rmse)
         print(f"  {name:<16}{curve}   ({time.perf_counter() - start:.0f} s)", flush=True)
 
