@@ -93,6 +93,8 @@ def _mean_std(values: list[float]) -> str:
 
 #: The temporal encoders of the table, of which the best is held against the CNN on cheetah-run
 TEMPORAL_AGENTS = ("DrQ PointNet late fusion", "DrQ PointPatch ST")
+#: The CNN agents the cheetah-run goal holds the best temporal encoder against
+CNN_AGENTS = ("DrQ CNN RGB", "DrQ CNN RGB bf16")
 #: A colour per agent of the figure
 AGENT_COLORS = {
     "DrQ PointNet one-hot": "tab:blue",
@@ -145,13 +147,14 @@ def goals(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
             )
     temporal = {name: mean("cheetah-run", name) for name in TEMPORAL_AGENTS}
     ran = {name: value for name, value in temporal.items() if value is not None}
-    cnn = mean("cheetah-run", "DrQ CNN RGB")
-    if ran and cnn is not None:
-        best = max(ran, key=lambda name: ran[name])
-        verdict = "met" if ran[best] >= cnn else "not met"
-        lines.append(
-            f"cheetah-run: best temporal PointNet ({best}) {ran[best]:.0f} >= CNN {cnn:.0f}: {verdict}"
-        )
+    for cnn_name in CNN_AGENTS:  # the CNN, and its bf16 run where there is one
+        cnn = mean("cheetah-run", cnn_name)
+        if ran and cnn is not None:
+            best = max(ran, key=lambda name: ran[name])
+            verdict = "met" if ran[best] >= cnn else "not met"
+            versus = f"{cnn_name.replace('DrQ CNN RGB', 'CNN')} {cnn:.0f}"
+            claim = f"best temporal PointNet ({best}) {ran[best]:.0f} >= {versus}"
+            lines.append(f"cheetah-run: {claim}: {verdict}")
     for task, by_agent in results.items():
         for agent, runs in by_agent.items():
             if "CNN" not in agent:  # every point-cloud agent
