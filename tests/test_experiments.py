@@ -16,6 +16,7 @@ from sb3_pointcloud.experiments import (
     run_experiment,
 )
 from sb3_pointcloud.experiments.__main__ import main
+from sb3_pointcloud.experiments.configs import parse_assignments
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams, merge_overrides
 from sb3_pointcloud.experiments.runner import DONE, MONITOR, execute, plan_runs, run_dir, slug
 
@@ -68,6 +69,12 @@ def test_zoo_hyperparams(zoo_dir):
     assert isinstance(hp["learning_rate"], SimpleLinearSchedule)
     assert hp["policy_kwargs"]["net_arch"] == [4] and hp["policy_kwargs"]["activation_fn"].__name__ == "Tanh"
     assert settings["env_kwargs"] == {"g": 9.81}  # the agent's env_kwargs override the zoo entry's
+    # --hp learning_rate=3e-4: YAML 1.1 reads it as text, a number all the same; other text is refused
+    agent.overrides = parse_assignments(["learning_rate=3e-4"])
+    assert agent_hyperparams(agent, zoo_dir)[0]["learning_rate"] == 3e-4
+    agent.overrides = {"learning_rate": "fast"}
+    with pytest.raises(ValueError, match="neither a number nor RL Zoo's linear schedule"):
+        agent_hyperparams(agent, zoo_dir)
     assert "n_timesteps" not in hp and settings["n_timesteps"] == 100000
     # no entry: the paper fallback is used
     missing = AgentConfig(

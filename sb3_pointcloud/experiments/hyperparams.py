@@ -84,7 +84,7 @@ def merge_overrides(hyperparams: dict[str, Any], overrides: dict[str, Any]) -> d
 def preprocess(hyperparams: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Split a zoo entry into model kwargs and run settings (``n_timesteps``, ``env_kwargs``,
     ``env_wrapper``, ``frame_stack``), converting strings as RL Zoo does."""
-    from rl_zoo3.utils import SimpleLinearSchedule, get_wrapper_class
+    from rl_zoo3.utils import get_wrapper_class
 
     hp = copy.deepcopy(hyperparams)
     settings: dict[str, Any] = {
@@ -105,10 +105,25 @@ def preprocess(hyperparams: dict[str, Any]) -> tuple[dict[str, Any], dict[str, A
         if key in hp:
             hp[key] = zoo_eval(hp[key])
     if isinstance(hp.get("learning_rate"), str):
-        hp["learning_rate"] = SimpleLinearSchedule(float(hp["learning_rate"].split("_")[1]))
+        hp["learning_rate"] = learning_rate_value(hp["learning_rate"])
     if isinstance(hp.get("train_freq"), list):
         hp["train_freq"] = tuple(hp["train_freq"])
     return hp, settings
+
+
+def learning_rate_value(text: str) -> Any:
+    """A zoo learning rate given as text: RL Zoo's ``"lin_<value>"`` schedule, or a number that YAML read as
+    a string (YAML 1.1 takes ``3e-4``, without a dot, for text: ``--hp learning_rate=3e-4``)."""
+    from rl_zoo3.utils import SimpleLinearSchedule
+
+    if text.startswith("lin_"):
+        return SimpleLinearSchedule(float(text.removeprefix("lin_")))
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(
+            f"learning_rate {text!r} is neither a number nor RL Zoo's linear schedule 'lin_<value>'"
+        ) from None
 
 
 def agent_hyperparams(
