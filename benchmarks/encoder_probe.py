@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -55,61 +57,86 @@ def offsets_dataset(samples: int) -> tuple[th.Tensor, th.Tensor, np.ndarray]:
     return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(offsets, np.float32)), distinct
 
 
-def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space) -> list[float]:
-    """Test RMSE (m) of the offset after each third of ``steps`` supervised steps."""
+def fit(
+    name: str,
+    make_head: Callable[[], th.nn.Module],
+    loss: Callable[[th.nn.Module, th.nn.Module, th.Tensor, th.Generator], th.Tensor],
+    evaluate: Callable[[th.nn.Module, th.nn.Module, int], float],
+    clouds: th.Tensor,
+    steps: int,
+    lr: float,
+    space: Any,
+) -> list[float]:
+    """Train encoder ``name`` (its experiment kwargs, 128 features) and ``make_head()`` with Adam, batch 32
+    of the training clouds (all but the first sixth) per step; ``evaluate(encoder, head, n_test)`` on the
+    held-out first sixth after each third of ``steps``."""
     th.manual_seed(0)
     encoder = get_extractor_class(name)(space, 128, **ENCODERS[name])
-    head = th.nn.Sequential(th.nn.ReLU(), th.nn.Linear(128, 256), th.nn.ReLU(), th.nn.Linear(256, 3))
+    head = make_head()
     optimizer = th.optim.Adam([*encoder.parameters(), *head.parameters()], lr=lr)
     n_test = max(1, len(clouds) // 6)
     generator = th.Generator().manual_seed(0)
-    scale = 10.0  # offsets are up to 15 m: regress them in units of 10 m
-    rmse = []
+    curve = []
     for step in range(1, steps + 1):
         batch = th.randint(n_test, len(clouds), (32,), generator=generator)
-        loss = (head(encoder(clouds[batch])) - offsets[batch] / scale).square().mean()
+        value = loss(encoder, head, batch, generator)
         optimizer.zero_grad()
-        loss.backward()
+        value.backward()
         optimizer.step()
         if step % max(1, steps // 3) == 0 or step == steps:
             with th.no_grad():
-                error = head(encoder(clouds[:n_test])) * scale - offsets[:n_test]
-            rmse.append(float(error.square().sum(dim=-1).mean().sqrt()))
-    return rmse
+                curve.append(evaluate(encoder, head, n_test))
+    return curve
+
+
+def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space: Any) -> list[float]:
+    """Test RMSE (m) of the offset after each third of ``steps`` supervised steps."""
+    scale = 10.0  # offsets are up to 15 m: regress them in units of 10 m
+
+    def make_head() -> th.nn.Module:
+        return th.nn.Sequential(th.nn.ReLU(), th.nn.Linear(128, 256), th.nn.ReLU(), th.nn.Linear(256, 3))
+
+    def loss(encoder: th.nn.Module, head: th.nn.Module, batch: th.Tensor, _: th.Generator) -> th.Tensor:
+        return (head(encoder(clouds[batch])) - offsets[batch] / scale).square().mean()
+
+    def rmse(encoder: th.nn.Module, head: th.nn.Module, n_test: int) -> float:
+        error = head(encoder(clouds[:n_test])) * scale - offsets[:n_test]
+        return float(error.square().sum(dim=-1).mean().sqrt())
+
+    return fit(name, make_head, loss, rmse, clouds, steps, lr, space)
 
 
 def probe_critic(
-    name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space
+    name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space: Any
 ) -> list[float]:
     """Distance (m) left by the learned Q's best of 1024 random actions, after each third of ``steps``."""
-    th.manual_seed(0)
-    encoder = get_extractor_class(name)(space, 128, **ENCODERS[name])
-    q_head = th.nn.Sequential(
-        th.nn.Linear(128 + 3, 256), th.nn.ReLU(), th.nn.Linear(256, 256), th.nn.ReLU(), th.nn.Linear(256, 1)
-    )
-    optimizer = th.optim.Adam([*encoder.parameters(), *q_head.parameters()], lr=lr)
-    n_test = max(1, len(clouds) // 6)
-    generator = th.Generator().manual_seed(0)
     candidates = th.rand(1024, 3, generator=th.Generator().manual_seed(1)) * 2 - 1
-    distance_left = []
-    for step in range(1, steps + 1):
-        batch = th.randint(n_test, len(clouds), (32,), generator=generator)
+
+    def make_head() -> th.nn.Module:  # Q(features, action)
+        return th.nn.Sequential(
+            th.nn.Linear(128 + 3, 256),
+            th.nn.ReLU(),
+            th.nn.Linear(256, 256),
+            th.nn.ReLU(),
+            th.nn.Linear(256, 1),
+        )
+
+    def loss(
+        encoder: th.nn.Module, q_head: th.nn.Module, batch: th.Tensor, generator: th.Generator
+    ) -> th.Tensor:
         actions = th.rand(32, 3, generator=generator) * 2 - 1
         reward = -(offsets[batch] - ACTION_SCALE * actions).norm(dim=-1, keepdim=True)
-        loss = (q_head(th.cat([encoder(clouds[batch]), actions], dim=-1)) - reward).square().mean()
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        if step % max(1, steps // 3) == 0 or step == steps:
-            with th.no_grad():
-                features = encoder(clouds[:n_test])  # (T, 128) against (1024, 3) candidates
-                pairs = th.cat(
-                    [features[:, None].expand(-1, len(candidates), -1), candidates.expand(n_test, -1, -1)], -1
-                )
-                best = candidates[q_head(pairs).squeeze(-1).argmax(dim=1)]
-                left = (offsets[:n_test] - ACTION_SCALE * best).norm(dim=-1).mean()
-            distance_left.append(float(left))
-    return distance_left
+        return (q_head(th.cat([encoder(clouds[batch]), actions], dim=-1)) - reward).square().mean()
+
+    def distance_left(encoder: th.nn.Module, q_head: th.nn.Module, n_test: int) -> float:
+        features = encoder(clouds[:n_test])  # (T, 128) against (1024, 3) candidates
+        pairs = th.cat(
+            [features[:, None].expand(-1, len(candidates), -1), candidates.expand(n_test, -1, -1)], -1
+        )
+        best = candidates[q_head(pairs).squeeze(-1).argmax(dim=1)]
+        return float((offsets[:n_test] - ACTION_SCALE * best).norm(dim=-1).mean())
+
+    return fit(name, make_head, loss, distance_left, clouds, steps, lr, space)
 
 
 def main(argv: list[str] | None = None) -> None:
