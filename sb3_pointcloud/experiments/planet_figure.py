@@ -93,8 +93,13 @@ def _mean_std(values: list[float]) -> str:
 
 #: The temporal encoders of the table, of which the best is held against the CNN on cheetah-run
 TEMPORAL_AGENTS = ("DrQ PointNet late fusion", "DrQ PointPatch ST")
-#: The CNN agents the cheetah-run goal holds the best temporal encoder against
-CNN_AGENTS = ("DrQ CNN RGB", "DrQ CNN RGB bf16")
+#: The CNN agents (image observations) the cheetah-run goal holds the best temporal encoder against
+CNN_AGENTS = tuple(
+    name
+    for agents in (PLANET100K_AGENTS, *PLANET100K_EXTRA_AGENTS.values())
+    for name, (obs_mode, _) in agents.items()
+    if obs_mode == "rgb"
+)
 #: A colour per agent of the figure
 AGENT_COLORS = {
     "DrQ PointNet one-hot": "tab:blue",
@@ -147,10 +152,10 @@ def goals(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
             )
     temporal = {name: mean("cheetah-run", name) for name in TEMPORAL_AGENTS}
     ran = {name: value for name, value in temporal.items() if value is not None}
+    best = max(ran, key=lambda name: ran[name]) if ran else None
     for cnn_name in CNN_AGENTS:  # the CNN, and its bf16 run where there is one
         cnn = mean("cheetah-run", cnn_name)
-        if ran and cnn is not None:
-            best = max(ran, key=lambda name: ran[name])
+        if best is not None and cnn is not None:
             verdict = "met" if ran[best] >= cnn else "not met"
             versus = f"{cnn_name.replace('DrQ CNN RGB', 'CNN')} {cnn:.0f}"
             claim = f"best temporal PointNet ({best}) {ran[best]:.0f} >= {versus}"
