@@ -24,7 +24,8 @@ from sb3_pointcloud.pointcloud import PointCloudBox
 from tests.envs import quiet_env_checks
 
 pytest.importorskip("dm_control")
-from sb3_pointcloud.envs.dmc import PLANET_TASKS, DMCEnv, dmc_processor
+from sb3_pointcloud.envs.dmc import PLANET_TASKS, DMCEnv, dmc_processor, make_dmc
+from sb3_pointcloud.envs.ids import ARENA_CROPS
 from sb3_pointcloud.envs.reacher3d import REACHER3D_ID as REACHER_ID
 from sb3_pointcloud.envs.reacher3d import Reacher3DEnv, make_reacher3d
 
@@ -235,6 +236,33 @@ def test_dmc_ground_points_lie_on_the_floor(domain, task):
     world, local = clouds["world"].points, clouds["camera_xy"].points
     np.testing.assert_allclose(local[:, :2], world[:, :2] - frames[0].position[:2], atol=1e-5)
     np.testing.assert_array_equal(local[:, 2:], world[:, 2:])
+
+
+def test_dmc_crop_drops_reacher_walls_and_keeps_the_arm_and_target():
+    """The paper's ground split counts reacher's arena walls as agent points (they fill the image border);
+    ``crop=ARENA_CROPS["reacher"]`` drops them before sampling: the agent samples then lie on the arm and
+    target, whose pixels are more than twice as many among the cropped cloud's agent points."""
+    env = cached_env(dmc_env_id("reacher", "easy"), "pointcloud")
+    env.reset(seed=0)
+    frames = env.unwrapped.render_camera_frames()
+    lifted = {
+        crop: dmc_processor("reacher", "easy", "world", crop=crop).filter(frames)
+        for crop in (None, ARENA_CROPS["reacher"])
+    }
+    paper, cropped = lifted[None], lifted[ARENA_CROPS["reacher"]]
+    outside = np.abs(paper.xyz[:, :2]).max(axis=1) > 0.29
+    assert len(cropped) == len(paper) - outside.sum() and np.abs(cropped.xyz[:, :2]).max() <= 0.29
+    paper_agent = paper.groups == paper.group_id("agent")
+    cropped_agent = cropped.groups == cropped.group_id("agent")
+    # most of the paper's agent points are the walls; the crop keeps every agent point inside the arena
+    assert (paper_agent & outside).sum() > 0.5 * paper_agent.sum()
+    assert cropped_agent.sum() == (paper_agent & ~outside).sum() > 150
+    # the floor is still in view, so the ground split is unchanged: ground points at the floor's height
+    assert np.abs(cropped.xyz[~cropped_agent, 2]).max() < 1e-2 and (~cropped_agent).sum() > 1000
+    with pytest.raises(ValueError, match="crop only applies"):
+        make_dmc("reacher", "easy", obs_mode="rgb", crop=ARENA_CROPS["reacher"])
+    with pytest.raises(ValueError, match="low <= high"):
+        dmc_processor("reacher", "easy", crop=((1, 1, 1), (0, 0, 0)))
 
 
 def test_vec_envs():

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from sb3_pointcloud.envs.ids import PLANET_TASKS
+from sb3_pointcloud.envs.ids import ARENA_CROPS, PLANET_TASKS
 from sb3_pointcloud.experiments.__main__ import main, select_agents
 from sb3_pointcloud.experiments.configs import (
     DMC_FEATURES_DIM,
@@ -32,13 +32,17 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
     # three agents per task, the paper-code preset on cartpole-swingup, PointPatch ST and the bf16 CNN on
-    # cheetah-run
-    assert len(EXP.agents) == 3 * 6 + 3 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    # cheetah-run, one-hot with the walls cropped on reacher-easy
+    assert len(EXP.agents) == 3 * 6 + 4 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
         assert agent.timesteps == budgets[task] and hp["buffer_size"] == budgets[task]
         assert settings["env_kwargs"]["frame_stack"] == 3 and agent.label.endswith("3 frames")
+        cropped = "walls cropped" in agent.label
+        crop = [list(c) for c in ARENA_CROPS["reacher"]] if cropped else None
+        assert settings["env_kwargs"].get("crop") == crop
+        assert not cropped or task == "reacher-easy"
         # the same CPU sizes for heads, batch and K / M; the encoder by agent
         assert (hp["batch_size"], hp["K"], hp["M"], hp["policy_kwargs"]["net_arch"]) == (32, 1, 1, [256, 256])
         encoder = hp["policy_kwargs"]["features_extractor_class"]
@@ -94,7 +98,7 @@ def test_tasks_and_agents_are_selected_by_name():
         "cheetah-run DrQ CNN RGB 3 frames",
         "reacher-easy DrQ CNN RGB 3 frames",
     ]
-    assert len(select_agents(EXP, "reacher-easy", None)) == 3
+    assert len(select_agents(EXP, "reacher-easy", None)) == 4  # and one-hot with the walls cropped
     assert len(select_agents(EXP, "cartpole-swingup", None)) == 4  # and the paper code's preset
     with pytest.raises(ValueError, match="no task"):
         select_agents(EXP, "cheetah-walk", None)

@@ -32,6 +32,7 @@ from typing import Any
 import gymnasium as gym
 
 from sb3_pointcloud.envs.ids import (
+    ARENA_CROPS,
     CHASE_KWARGS,
     DMC_FRAME_STACK,
     DMC_TASKS,
@@ -107,6 +108,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "ARENA_CROPS",
     "CHASE_KWARGS",
     "DMC_FRAME_STACK",
     "DMC_TASKS",

@@ -33,6 +33,7 @@ Seeding: ``reset(seed=s)`` reseeds the task's ``RandomState`` from ``s``, so epi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -50,7 +51,13 @@ from sb3_pointcloud.envs.obs_modes import (
 )
 from sb3_pointcloud.envs.rendering import MujocoCamera, ensure_headless_gl
 from sb3_pointcloud.pointcloud.camera import CameraFrame
-from sb3_pointcloud.pointcloud.processing import DistanceClip, GroundSplit, GroupSampler, PointCloudProcessor
+from sb3_pointcloud.pointcloud.processing import (
+    BoxCrop,
+    DistanceClip,
+    GroundSplit,
+    GroupSampler,
+    PointCloudProcessor,
+)
 
 ensure_headless_gl()
 from dm_control import suite  # noqa: E402  (after choosing the GL backend)
@@ -190,15 +197,22 @@ class DMCEnv(gym.Env):
 
 
 def dmc_processor(
-    domain: str, task: str, frame: str = "camera_xy", num_points: int | None = None
+    domain: str,
+    task: str,
+    frame: str = "camera_xy",
+    num_points: int | None = None,
+    crop: tuple[Sequence[float], Sequence[float]] | None = None,
 ) -> PointCloudProcessor:
     """The paper's DMC post-processing: clip at 10 m, ground split at ``min z + 0.008``, sample
     ``num_points`` agent points (``None``: the paper's target for the task) and a third of that on the
-    ground, in coordinate ``frame`` (``"camera_xy"`` or ``"world"``)."""
+    ground, in coordinate ``frame`` (``"camera_xy"`` or ``"world"``). ``crop = (low, high)``: keep only the
+    points inside that world box, before the ground split (the paper's coordinate clipping; not in its DMC
+    settings, so off by default)."""
     agent = task_defaults(domain, task)[1] if num_points is None else num_points
+    clips = [] if crop is None else [BoxCrop(*crop)]
     return PointCloudProcessor(
         GroupSampler({"agent": agent, "ground": agent // 3}),
-        steps=[DistanceClip(DISTANCE_CLIP), GroundSplit(GROUND_TOLERANCE)],
+        steps=[DistanceClip(DISTANCE_CLIP), *clips, GroundSplit(GROUND_TOLERANCE)],
         frame=frame,
     )
 
@@ -211,6 +225,7 @@ def make_dmc(
     frame: str = "camera_xy",
     num_points: int | None = None,
     include_state: bool = False,
+    crop: tuple[Sequence[float], Sequence[float]] | None = None,
     **kwargs: Any,
 ) -> gym.Env:
     """A PlaNet DMC task in any observation mode (the entry point of ``sb3_pointcloud/dmc-*-v0``).
@@ -224,12 +239,17 @@ def make_dmc(
     :param num_points: agent points per cloud (``None``: the paper's target; ground gets a third); point-cloud
         mode only.
     :param include_state: ``pointcloud`` mode: ``Dict(points, state)`` observations.
+    :param crop: ``pointcloud`` mode: ``(low, high)`` corners of a world box; points outside it are
+        dropped before the ground split. E.g. reacher's arena walls, 60% of its agent points under the
+        paper's settings: ``crop=((-0.29, -0.29, -1), (0.29, 0.29, 1))`` (:data:`ARENA_CROPS`).
     :param kwargs: passed to :class:`DMCEnv`.
     """
     check_obs_mode(obs_mode)
     check_num_points(num_points, obs_mode)
+    if crop is not None and obs_mode != "pointcloud":
+        raise ValueError(f"crop only applies to obs_mode='pointcloud', got obs_mode={obs_mode!r}")
     env = DMCEnv(domain, task, obs_mode="state" if obs_mode == "pointcloud" else obs_mode, **kwargs)
-    processor = dmc_processor(domain, task, frame, num_points) if obs_mode == "pointcloud" else None
+    processor = dmc_processor(domain, task, frame, num_points, crop) if obs_mode == "pointcloud" else None
     return wrap_observation(env, obs_mode, processor, frame_stack, include_state)
 
 

@@ -27,6 +27,14 @@ PLANET_TASKS: dict[tuple[str, str], tuple[int, int]] = {
     ("walker", "walk"): (2, 384),
 }
 DMC_TASKS: tuple[tuple[str, str], ...] = tuple(PLANET_TASKS)
+#: ``crop`` boxes that drop static arena scenery above the floor, which the paper's ground split counts as
+#: agent points: reacher's four walls (planes at |x|, |y| = 0.3, 4 cm high) are 60% of its ~550 agent
+#: points per frame (target 27%, arm + hand + finger 13%), so the paper's 256 agent samples hold ~33 arm
+#: points. Opt-in, not the paper's settings:
+#: ``gym.make(dmc_env_id("reacher", "easy"), crop=ARENA_CROPS["reacher"])``.
+ARENA_CROPS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "reacher": ((-0.29, -0.29, -1.0), (0.29, 0.29, 1.0)),
+}
 
 
 def dmc_env_id(domain: str, task: str, obs_mode: str | None = None) -> str:

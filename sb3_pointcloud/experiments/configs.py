@@ -16,6 +16,7 @@ import copy
 from typing import Any
 
 from sb3_pointcloud.envs.ids import (
+    ARENA_CROPS,
     CHASE_KWARGS,
     DMC_FRAME_STACK,
     MOVING_REACHER3D_ID,
@@ -380,15 +381,22 @@ PLANET100K_AGENTS = {
 #: Beyond the three, on the task of the paper's open problem only: the spatio-temporal point-patch
 #: transformer (issue 25), at the temporal experiments' CPU sizes (:data:`TEMPORAL_ENCODER_KWARGS`), and the
 #: CNN in bf16 (2.2x faster on a CPU with bf16 units; its learning against the fp32 CNN's is what it measures)
+#: On reacher-easy, one-hot PointNet with the arena walls cropped (``ARENA_CROPS``): under the paper's
+#: ground split the walls are 60% of the agent points, the arm 13%
 PLANET100K_EXTRA_AGENTS = {
     ("cheetah", "run"): {
         "DrQ PointPatch ST": ("pointcloud", "pointpatch_st"),
         "DrQ CNN RGB bf16": ("rgb", None),
-    }
+    },
+    ("reacher", "easy"): {"DrQ PointNet one-hot walls cropped": ("pointcloud", "pointnet")},
 }
 #: Overrides of an extra agent beyond its encoder's sizes
 PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
     "DrQ CNN RGB bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
+}
+#: Env kwargs of an extra agent beyond the task's
+PLANET100K_EXTRA_ENV_KWARGS: dict[str, dict[str, Any]] = {
+    "DrQ PointNet one-hot walls cropped": {"crop": [list(c) for c in ARENA_CROPS["reacher"]]},
 }
 #: CPU sizes shared by the three agents (the multi-step experiment's: batch 32, K = M = 1, 256 x 256 heads,
 #: PointNet [32, 64, 128]; the CNN keeps DrQ's encoder); the buffer holds the whole 100k-step run
@@ -431,7 +439,15 @@ def _planet100k_agents() -> list[AgentConfig]:
         task_agents = {**PLANET100K_AGENTS, **PLANET100K_EXTRA_AGENTS.get((domain, task), {})}
         for name, (obs_mode, encoder) in task_agents.items():
             label = f"{task_label(domain, task)} {name} {frames_label(DMC_FRAME_STACK)}"
-            agent = dmc_agent(label, domain, task, obs_mode, augment=True, frame_stack=DMC_FRAME_STACK)
+            agent = dmc_agent(
+                label,
+                domain,
+                task,
+                obs_mode,
+                augment=True,
+                frame_stack=DMC_FRAME_STACK,
+                **PLANET100K_EXTRA_ENV_KWARGS.get(name, {}),
+            )
             if encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads / batch / K, M
                 sizes = PLANET100K_CNN_OVERRIDES
             else:
