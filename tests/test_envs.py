@@ -28,6 +28,8 @@ from sb3_pointcloud.envs.dmc import PLANET_TASKS, DMCEnv, dmc_processor, make_dm
 from sb3_pointcloud.envs.ids import ARENA_CROPS
 from sb3_pointcloud.envs.reacher3d import REACHER3D_ID as REACHER_ID
 from sb3_pointcloud.envs.reacher3d import Reacher3DEnv, make_reacher3d
+from sb3_pointcloud.envs.stats import agent_geom_shares
+from sb3_pointcloud.envs.stats import main as stats_main
 
 register_envs()
 ENV_IDS = env_ids()
@@ -263,6 +265,19 @@ def test_dmc_crop_drops_reacher_walls_and_keeps_the_arm_and_target():
         make_dmc("reacher", "easy", obs_mode="rgb", crop=ARENA_CROPS["reacher"])
     with pytest.raises(ValueError, match="low <= high"):
         dmc_processor("reacher", "easy", crop=((1, 1, 1), (0, 0, 0)))
+
+
+def test_agent_geom_shares_find_reacher_walls_and_the_crop_removes_them(capsys):
+    env_id = dmc_env_id("reacher", "easy")
+    paper = agent_geom_shares(env_id, frames=3)
+    walls = sum(share for name, share in paper.items() if name.startswith("wall"))
+    assert walls > 0.4 and {"target", "arm", "hand"} <= set(paper) and abs(sum(paper.values()) - 1) < 1e-9
+    cropped = agent_geom_shares(env_id, frames=3, env_kwargs={"crop": ARENA_CROPS["reacher"]})
+    assert not any(name.startswith("wall") for name in cropped) and cropped["arm"] > 2 * paper["arm"]
+    with pytest.raises(ValueError, match="needs a DMC env"):
+        agent_geom_shares(REACHER_ID, frames=1)
+    stats_main(["--env", env_id, "--by-geom"])
+    assert "wall_x" in capsys.readouterr().out
 
 
 def test_vec_envs():

@@ -1,9 +1,11 @@
 """Point-count statistics of a point-cloud env: how many points each group has *before* sampling.
 
 They show whether the per-group targets fit the scene (a group far below its target is padded by
-repeats). Usage::
+repeats). On a DMC task, ``--by-geom`` shows what the agent group is made of: the share of its points on
+each MuJoCo geom (from a segmentation render of the same camera), e.g. reacher's arena walls. Usage::
 
     python -m sb3_pointcloud.envs.stats --env sb3_pointcloud/dmc-cheetah-run-v0 --episodes 2 --steps 100
+    python -m sb3_pointcloud.envs.stats --env sb3_pointcloud/dmc-reacher-easy-v0 --by-geom
 """
 
 from __future__ import annotations
@@ -87,6 +89,56 @@ def point_statistics(
     return result
 
 
+#: What :func:`agent_geom_shares` calls pixels of no geom (dm_control's tendons: ball_in_cup's string)
+NO_GEOM = "(no geom)"
+
+
+def agent_geom_shares(
+    env_id: str, frames: int = 20, seed: int = 0, env_kwargs: dict[str, Any] | None = None
+) -> dict[str, float]:
+    """Share of a DMC point-cloud env's ``agent`` points (before sampling) on each MuJoCo geom, over the
+    frames of random-policy steps, largest first: the ground split calls everything above the floor the
+    agent, static scenery included.
+
+    :param env_id: a registered DMC env id (``sb3_pointcloud/dmc-<domain>-<task>-v0``).
+    :param frames: frames (one reset, then random-action steps).
+    :param seed: seed of the reset and of the actions.
+    :param env_kwargs: extra keyword arguments for ``gym.make`` (e.g. ``crop``).
+    """
+    from sb3_pointcloud.envs import register_envs
+    from sb3_pointcloud.envs.dmc import DMCEnv
+    from sb3_pointcloud.envs.rendering import MujocoCamera
+
+    register_envs()
+    env = gym.make(env_id, **{"obs_mode": "pointcloud", "frame_stack": 1, **(env_kwargs or {})})
+    base = env.unwrapped
+    if not isinstance(base, DMCEnv):
+        env.close()
+        raise ValueError(f"agent_geom_shares needs a DMC env (sb3_pointcloud/dmc-*), got {env_id}")
+    processor = env.get_wrapper_attr("processor")
+    model = base.physics.model
+    camera = MujocoCamera(
+        model.ptr, base.camera_id, base.image_size, base.image_size, segmentation=True, shadow_size=256
+    )
+    env.action_space.seed(seed)
+    totals: dict[str, int] = {}
+    try:
+        env.reset(seed=seed)
+        for frame in range(frames):
+            if frame:
+                env.step(env.action_space.sample())
+            cloud = processor.filter([camera.render(base.physics.data.ptr)])
+            ids = cloud.segmentation[cloud.groups == cloud.group_id("agent")]
+            for geom, count in zip(*np.unique(ids, return_counts=True), strict=True):
+                name = model.id2name(int(geom), "geom") or f"geom {geom}" if geom >= 0 else NO_GEOM
+                totals[name] = totals.get(name, 0) + int(count)
+    finally:
+        camera.close()
+        env.close()
+    total = max(sum(totals.values()), 1)
+    return {name: count / total for name, count in sorted(totals.items(), key=lambda kv: -kv[1])}
+
+
 def format_table(stats: dict[str, GroupStats]) -> str:
     """A plain-text table of :func:`point_statistics` results."""
     lines = [f"{'group':<10} {'target':>6} {'mean':>9} {'std':>8} {'min':>6} {'max':>6}"]
@@ -104,7 +156,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--steps", type=int, default=None, help="max steps per episode (default: whole)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--by-geom", action="store_true", help="DMC: the agent points' share on each geom (20 frames)"
+    )
     args = parser.parse_args(argv)
+    if args.by_geom:
+        shares = agent_geom_shares(args.env, seed=args.seed)
+        print(f"{args.env}: agent points (before sampling) by geom, 20 random-policy frames")
+        print("\n".join(f"{name:<24} {100 * share:5.1f}%" for name, share in shares.items()))
+        return
     stats = point_statistics(args.env, args.episodes, args.steps, args.seed)
     print(f"{args.env}: {args.episodes} random-policy episodes, counts per frame before sampling")
     print(format_table(stats))

@@ -378,12 +378,12 @@ PLANET100K_AGENTS = {
     "DrQ PointNet late fusion": ("pointcloud", "pointnet_late"),
     "DrQ CNN RGB": ("rgb", None),
 }
-#: Beyond the three, on the task of the paper's open problem only: the spatio-temporal point-patch
+#: Beyond the three: on cheetah-run, the task of the paper's open problem, the spatio-temporal point-patch
 #: transformer (issue 25), at the temporal experiments' CPU sizes (:data:`TEMPORAL_ENCODER_KWARGS`), and the
-#: CNN in bf16 (2.2x faster on a CPU with bf16 units; its learning against the fp32 CNN's is what it measures)
-#: On reacher-easy, one-hot PointNet with the arena walls cropped (``ARENA_CROPS``): under the paper's
-#: ground split the walls are 60% of the agent points, the arm 13%
-PLANET100K_EXTRA_AGENTS = {
+#: CNN in bf16 (2.2x faster on a CPU with bf16 units; its learning against the fp32 CNN's is what it tests);
+#: on reacher-easy, one-hot PointNet with the arena walls cropped (``ARENA_CROPS``: under the paper's ground
+#: split the walls are 60% of the agent points, the arm 13%)
+PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]] = {
     ("cheetah", "run"): {
         "DrQ PointPatch ST": ("pointcloud", "pointpatch_st"),
         "DrQ CNN RGB bf16": ("rgb", None),
