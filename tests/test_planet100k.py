@@ -172,3 +172,19 @@ def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_
     assert plot(results, random, tmp_path / "curves.png").stat().st_size > 10_000
     del results["cheetah-run"]["DrQ PointPatch ST 3 frames"]
     assert "PointPatch" not in table(results, random)
+
+
+def test_the_reacher_goal_is_checked_for_the_cropped_clouds_too():
+    steps = [2500 * i for i in range(1, 11)]
+    results = {
+        "reacher-easy": {
+            "DrQ PointNet one-hot 3 frames": [{"eval_return": 154.0, "curve": (steps, [154.0] * 10)}],
+            "DrQ PointNet one-hot walls cropped 3 frames": [
+                {"eval_return": 420.0, "curve": (steps, [420.0] * 10)}
+            ],
+        }
+    }
+    lines = goals(results, {"reacher-easy": 42.0})
+    assert "reacher-easy: one-hot PointNet 154 >= DrQ pixels 601 - 213: not met" in lines
+    assert "reacher-easy: one-hot PointNet walls cropped 420 >= DrQ pixels 601 - 213: met" in lines
+    assert "walls cropped" in table(results, {"reacher-easy": 42.0}).splitlines()[0]

@@ -144,12 +144,13 @@ def goals(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
 
     lines = []
     for task in ("reacher-easy", "ball_in_cup-catch"):
-        value, (drq, std) = mean(task, "DrQ PointNet one-hot"), DRQ_PIXEL_100K[task]
-        if value is not None:
-            verdict = "met" if value >= drq - std else "not met"
-            lines.append(
-                f"{task}: one-hot PointNet {value:.0f} >= DrQ pixels {drq:.0f} - {std:.0f}: {verdict}"
-            )
+        drq, std = DRQ_PIXEL_100K[task]
+        for agent in ("DrQ PointNet one-hot", "DrQ PointNet one-hot walls cropped"):  # the paper's, cropped
+            value = mean(task, agent)
+            if value is not None:
+                verdict = "met" if value >= drq - std else "not met"
+                name = agent.replace("DrQ PointNet one-hot", "one-hot PointNet")
+                lines.append(f"{task}: {name} {value:.0f} >= DrQ pixels {drq:.0f} - {std:.0f}: {verdict}")
     temporal = {name: mean("cheetah-run", name) for name in TEMPORAL_AGENTS}
     ran = {name: value for name, value in temporal.items() if value is not None}
     best = max(ran, key=lambda name: ran[name]) if ran else None
