@@ -14,12 +14,13 @@ from sb3_pointcloud.experiments.configs import (
     DMC_FEATURES_DIM,
     EXPERIMENTS,
     PLANET100K_AGENTS,
+    PLANET100K_EXTRA_AGENTS,
     TEMPORAL_ENCODER_KWARGS,
     planet100k_budget,
     task_label,
 )
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
-from sb3_pointcloud.experiments.planet_figure import DRQ_PIXEL_100K, collect, goals, plot, table
+from sb3_pointcloud.experiments.planet_figure import AGENT_COLORS, DRQ_PIXEL_100K, collect, goals, plot, table
 from sb3_pointcloud.experiments.runner import periodic_evaluations, run_dir
 from sb3_pointcloud.registry import make_env
 
@@ -174,7 +175,7 @@ def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_
     assert "PointPatch" not in table(results, random)
 
 
-def test_the_reacher_goal_is_checked_for_the_cropped_clouds_too():
+def test_the_reacher_goal_is_checked_for_the_cropped_clouds_too(tmp_path):
     steps = [2500 * i for i in range(1, 11)]
     results = {
         "reacher-easy": {
@@ -188,3 +189,9 @@ def test_the_reacher_goal_is_checked_for_the_cropped_clouds_too():
     assert "reacher-easy: one-hot PointNet 154 >= DrQ pixels 601 - 213: not met" in lines
     assert "reacher-easy: one-hot PointNet walls cropped 420 >= DrQ pixels 601 - 213: met" in lines
     assert "walls cropped" in table(results, {"reacher-easy": 42.0}).splitlines()[0]
+    assert plot(results, {"reacher-easy": 42.0}, tmp_path / "curves.png").stat().st_size > 10_000
+
+
+def test_every_plotted_agent_has_a_colour():
+    extra = {name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents}
+    assert {*PLANET100K_AGENTS, *extra} <= set(AGENT_COLORS)

@@ -107,6 +107,7 @@ AGENT_COLORS = {
     "DrQ CNN RGB": "tab:red",
     "DrQ PointPatch ST": "tab:purple",
     "DrQ CNN RGB bf16": "tab:orange",
+    "DrQ PointNet one-hot walls cropped": "tab:cyan",
 }
 
 
