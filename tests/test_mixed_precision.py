@@ -106,12 +106,34 @@ def test_auto_precision_is_bf16_for_pointnet_on_a_cpu_with_bf16_units(monkeypatc
     assert loaded.critic.features_extractor.requested_precision == "auto"
 
 
+def test_auto_precision_is_bf16_for_the_drq_cnn_on_a_cpu_with_bf16_units(monkeypatch, tmp_path):
+    model = DrQ("CnnPolicy", RandomImageEnv(), policy_kwargs=dict(net_arch=[16]), **TINY)
+    encoder = model.critic.features_extractor
+    assert isinstance(encoder, DrQCNNExtractor) and encoder.requested_precision == "auto"
+    model.learn(total_timesteps=8)
+    obs = th.as_tensor(model.observation_space.sample()[None]).float()
+    encoder(obs)
+    assert encoder.mixed_precision == ("bf16" if precision.cpu_has_bf16_units() else None)
+    for units, expected in ((True, "bf16"), (False, None)):  # chosen per batch, by the CPU's units
+        monkeypatch.setattr(precision, "cpu_has_bf16_units", lambda units=units: units)
+        assert encoder(obs).dtype == th.float32 and encoder.mixed_precision == expected
+    model.save(tmp_path / "cnn.zip")
+    assert (
+        DrQ.load(tmp_path / "cnn.zip", device="cpu").critic.features_extractor.requested_precision == "auto"
+    )
+
+
 def test_auto_precision_leaves_other_extractors_and_explicit_choices_alone():
     sparse_kwargs = dict(features_extractor_class="sparseconv", net_arch=[16])
     sparse = DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=sparse_kwargs, **TINY)
     assert sparse.critic.features_extractor.mixed_precision is None  # bf16 parity not measured there
-    image = DrQ("CnnPolicy", RandomImageEnv(), policy_kwargs=dict(net_arch=[16]), **TINY)
-    assert image.critic.features_extractor.mixed_precision is None
+    for policy_kwargs in (
+        dict(mixed_precision=None),
+        dict(features_extractor_kwargs=dict(mixed_precision=None)),
+    ):
+        image = DrQ("CnnPolicy", RandomImageEnv(), policy_kwargs=dict(net_arch=[16], **policy_kwargs), **TINY)
+        image.learn(total_timesteps=24)  # past learning_starts: a DrQ update in fp32
+        assert image.critic.features_extractor.mixed_precision is None
     for policy_kwargs in (
         dict(mixed_precision=None),
         dict(features_extractor_kwargs=dict(mixed_precision=None)),

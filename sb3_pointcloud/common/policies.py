@@ -24,7 +24,7 @@ from torch import nn
 from sb3_pointcloud.common.checks import CheckedObservationsMixin, check_finite_observation
 from sb3_pointcloud.common.extractors import default_extractor_class, get_extractor_class
 from sb3_pointcloud.common.precision import AUTO_PRECISION, check_mixed_precision
-from sb3_pointcloud.common.torch_layers import PointNetExtractor
+from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor
 
 #: Paper's actor log-std bounds (Appendix A), tighter than SB3's ``[-20, 2]``.
 LOG_STD_BOUNDS = (-10.0, 2.0)
@@ -112,9 +112,10 @@ class PointCloudPolicy(CheckedObservationsMixin, SACPolicy):
     :param log_std_bounds: ``(min, max)`` of the actor's ``log_std`` (paper: ``(-10, 2)``).
     :param mixed_precision: ``"bf16"``: the features extractor runs under bf16 autocast (fp32 master
         weights, fp32 features, so the actor / critic heads, losses and targets stay fp32); ``None``: fp32;
-        ``"auto"`` (default): bf16 with compiled passes for PointNet on a CPU with bf16 matrix units (AMX /
-        AVX512-BF16), where bf16 is measured to train as well and 2x faster; fp32 for the other extractors,
-        other CPUs and GPUs (:func:`~sb3_pointcloud.common.precision.resolve_auto_precision`).
+        ``"auto"`` (default): on a CPU with bf16 matrix units (AMX / AVX512-BF16), bf16 for PointNet (with
+        compiled passes) and the DrQ CNN, where bf16 is measured to train as well and 2x faster; fp32 for
+        the other extractors, other CPUs and GPUs
+        (:func:`~sb3_pointcloud.common.precision.resolve_auto_precision`).
     :param kwargs: the other parameters are those of :class:`~stable_baselines3.sac.policies.SACPolicy`.
     """
 
@@ -144,8 +145,8 @@ class PointCloudPolicy(CheckedObservationsMixin, SACPolicy):
         features_extractor_class = get_extractor_class(features_extractor_class)
         self.mixed_precision = check_mixed_precision(mixed_precision, allow_auto=True)
         if mixed_precision == AUTO_PRECISION:
-            # where it is measured: PointNet; the extractor's own kwargs win
-            if issubclass(features_extractor_class, PointNetExtractor):
+            # where it is measured: PointNet and the DrQ CNN; the extractor's own kwargs win
+            if issubclass(features_extractor_class, (PointNetExtractor, DrQCNNExtractor)):
                 features_extractor_kwargs = {
                     "mixed_precision": AUTO_PRECISION,
                     **(features_extractor_kwargs or {}),

@@ -498,7 +498,9 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
     :param num_filters: channels of every conv layer.
     :param output_tanh: apply ``tanh`` after the LayerNorm, as DrQ's encoder does.
     :param normalized_image: the images are already floats in [0, 1] (skips the uint8 check).
-    :param mixed_precision: ``"bf16"``: convolutions and the head under bf16 autocast, fp32 output.
+    :param mixed_precision: ``"bf16"``: convolutions and the head under bf16 autocast, fp32 output;
+        ``"auto"``: bf16 for batches on a CPU with bf16 matrix units (AMX / AVX512-BF16: a DrQ update 2.2x
+        faster, the same learning on cheetah-run, docs/results.md), fp32 elsewhere; ``None``: fp32.
     """
 
     def __init__(
@@ -521,7 +523,8 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
                 "(pass normalized_image=True for float images in [0, 1])"
             )
         super().__init__(observation_space, features_dim)
-        self.mixed_precision = check_mixed_precision(mixed_precision)
+        self.requested_precision = check_mixed_precision(mixed_precision, allow_auto=True)
+        self.mixed_precision = None if mixed_precision == AUTO_PRECISION else mixed_precision
         c = observation_space.shape[0]
         self.convs = nn.Sequential(
             nn.Conv2d(c, num_filters, 3, stride=2),
@@ -562,6 +565,8 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__)
+        if self.requested_precision == AUTO_PRECISION:  # per batch device, as PointNetExtractor
+            self.mixed_precision = resolve_auto_precision(observations.device)[0]
         with autocast(self.mixed_precision, observations.device):
             features = self.head(self.conv_features(observations))
         return features.float()
