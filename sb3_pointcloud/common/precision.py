@@ -24,8 +24,9 @@ from sb3_pointcloud.common.checks import all_finite
 MIXED_PRECISION_DTYPES: dict[str, th.dtype] = {"bf16": th.bfloat16}
 
 
-#: ``mixed_precision="auto"``: bf16 where it is measured to train as well as fp32 and faster (PointNet on a
-#: CPU with bf16 matrix units, docs/results.md "bf16 mixed precision"), fp32 elsewhere
+#: ``mixed_precision="auto"``: bf16 where it is measured to train as well as fp32 and faster (PointNet and the
+#: DrQ CNN on a CPU with bf16 matrix units, docs/results.md "bf16 mixed precision" and "PlaNet-100k"), fp32
+#: elsewhere
 AUTO_PRECISION = "auto"
 
 
