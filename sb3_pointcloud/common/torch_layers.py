@@ -500,7 +500,8 @@ class DrQCNNExtractor(BaseFeaturesExtractor):
     :param normalized_image: the images are already floats in [0, 1] (skips the uint8 check).
     :param mixed_precision: ``"bf16"``: convolutions and the head under bf16 autocast, fp32 output;
         ``"auto"``: bf16 for batches on a CPU with bf16 matrix units (AMX / AVX512-BF16: a DrQ update 2.2x
-        faster, the same learning on cheetah-run, docs/results.md), fp32 elsewhere; ``None``: fp32.
+        faster, learning no worse on PlaNet-100k cheetah-run, docs/results.md), fp32 elsewhere;
+        ``None``: fp32.
     """
 
     def __init__(
