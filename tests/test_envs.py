@@ -242,8 +242,8 @@ def test_dmc_ground_points_lie_on_the_floor(domain, task):
 
 def test_dmc_crop_drops_reacher_walls_and_keeps_the_arm_and_target():
     """The paper's ground split counts reacher's arena walls as agent points (they fill the image border);
-    ``crop=ARENA_CROPS["reacher"]`` drops them before sampling: the agent samples then lie on the arm and
-    target, whose pixels are more than twice as many among the cropped cloud's agent points."""
+    ``crop=ARENA_CROPS["reacher"]`` drops them before the split: every agent point inside the arena (the arm
+    and target) is kept, and the floor still gives the ground."""
     env = cached_env(dmc_env_id("reacher", "easy"), "pointcloud")
     env.reset(seed=0)
     frames = env.unwrapped.render_camera_frames()

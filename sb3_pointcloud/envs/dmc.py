@@ -241,7 +241,7 @@ def make_dmc(
     :param include_state: ``pointcloud`` mode: ``Dict(points, state)`` observations.
     :param crop: ``pointcloud`` mode: ``(low, high)`` corners of a world box; points outside it are
         dropped before the ground split. E.g. reacher's arena walls, 60% of its agent points under the
-        paper's settings: ``crop=((-0.29, -0.29, -1), (0.29, 0.29, 1))`` (:data:`ARENA_CROPS`).
+        paper's settings: ``crop=ARENA_CROPS["reacher"]`` (:data:`~sb3_pointcloud.envs.ids.ARENA_CROPS`).
     :param kwargs: passed to :class:`DMCEnv`.
     """
     check_obs_mode(obs_mode)

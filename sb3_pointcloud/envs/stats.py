@@ -93,8 +93,12 @@ def point_statistics(
 NO_GEOM = "(no geom)"
 
 
+#: Frames :func:`agent_geom_shares` looks at by default (and ``--by-geom``)
+GEOM_SHARE_FRAMES = 20
+
+
 def agent_geom_shares(
-    env_id: str, frames: int = 20, seed: int = 0, env_kwargs: dict[str, Any] | None = None
+    env_id: str, frames: int = GEOM_SHARE_FRAMES, seed: int = 0, env_kwargs: dict[str, Any] | None = None
 ) -> dict[str, float]:
     """Share of a DMC point-cloud env's ``agent`` points (before sampling) on each MuJoCo geom, over the
     frames of random-policy steps, largest first: the ground split calls everything above the floor the
@@ -130,7 +134,7 @@ def agent_geom_shares(
             cloud = processor.filter([camera.render(base.physics.data.ptr)])
             ids = cloud.segmentation[cloud.groups == cloud.group_id("agent")]
             for geom, count in zip(*np.unique(ids, return_counts=True), strict=True):
-                name = model.id2name(int(geom), "geom") or f"geom {geom}" if geom >= 0 else NO_GEOM
+                name = (model.id2name(int(geom), "geom") or f"geom {geom}") if geom >= 0 else NO_GEOM
                 totals[name] = totals.get(name, 0) + int(count)
     finally:
         camera.close()
@@ -157,12 +161,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=None, help="max steps per episode (default: whole)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--by-geom", action="store_true", help="DMC: the agent points' share on each geom (20 frames)"
+        "--by-geom",
+        action="store_true",
+        help=f"DMC: the agent points' share on each geom ({GEOM_SHARE_FRAMES} frames)",
     )
     args = parser.parse_args(argv)
     if args.by_geom:
         shares = agent_geom_shares(args.env, seed=args.seed)
-        print(f"{args.env}: agent points (before sampling) by geom, 20 random-policy frames")
+        print(f"{args.env}: agent points (before sampling) by geom, {GEOM_SHARE_FRAMES} random-policy frames")
         print("\n".join(f"{name:<24} {100 * share:5.1f}%" for name, share in shares.items()))
         return
     stats = point_statistics(args.env, args.episodes, args.steps, args.seed)
