@@ -237,3 +237,21 @@ def test_cnn_rejects_other_spaces():
         PointCloudDictExtractor(CLOUD)
     with pytest.raises(ValueError, match="No point-cloud"):
         PointCloudDictExtractor(spaces.Dict({"state": STATE}))
+
+
+def test_fused_pool_differentiable_pass_has_bucketed_rows():
+    """The distinct winners are padded to a multiple of WINNER_ROWS_BUCKET rows (GEMM shapes repeat across
+    batches, so oneDNN reuses its kernels), and the padding changes neither output nor gradient."""
+    from sb3_pointcloud.common.torch_layers import WINNER_ROWS_BUCKET, pad_rows_to_bucket
+
+    index = th.tensor([3, 1, 4])
+    padded = pad_rows_to_bucket(index, bucket=8)
+    assert padded.tolist() == [3, 1, 4, 4, 4, 4, 4, 4]
+    assert pad_rows_to_bucket(th.arange(8), bucket=8).tolist() == list(range(8))
+    th.manual_seed(0)
+    ext = PointNetExtractor(CLOUD, mlp_dims=(8, 16, 32)).double()
+    rows = []
+    ext.point_mlp[0].register_forward_hook(lambda m, inp, out: rows.append(inp[0].shape[0]))
+    x = cloud_batch(CLOUD).double().requires_grad_(True)
+    ext(x).sum().backward()
+    assert rows and rows[-1] % WINNER_ROWS_BUCKET == 0

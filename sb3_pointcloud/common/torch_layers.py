@@ -62,6 +62,19 @@ def mlp_ln(
 CPU_CHUNK_POINTS = 4096
 
 
+#: The fused pool's differentiable pass runs on its distinct winners padded (by repeating one) to a multiple
+#: of this many rows: their count changes every batch, and each new GEMM shape costs oneDNN a fresh kernel
+#: (on a bf16 AMX CPU ~15 ms for one Linear(64, 128)'s forward + backward, against ~2 ms for a shape seen
+#: before), so the pass sees at most ``B x C_out / WINNER_ROWS_BUCKET`` shapes in a whole run.
+WINNER_ROWS_BUCKET = 256
+
+
+def pad_rows_to_bucket(index: th.Tensor, bucket: int = WINNER_ROWS_BUCKET) -> th.Tensor:
+    """``index`` (1-D, non-empty) with its last entry repeated up to a multiple of ``bucket`` entries."""
+    padding = -len(index) % bucket
+    return th.cat([index, index[-1:].expand(padding)]) if padding else index
+
+
 def _chunk_samples(x: th.Tensor, dtype: th.dtype = th.float32) -> int:
     """Samples per chunk: the whole batch on accelerators; on CPU, ~``CPU_CHUNK_POINTS`` fp32 points'
     worth of activations in ``dtype`` (the same bytes, so twice the points in bf16)."""
@@ -83,7 +96,8 @@ class PointNetExtractor(BaseFeaturesExtractor):
     the MLP on all points without autograd (in cache-sized chunks) to find the argmax of every
     (sample, channel), then again with autograd on just the winning points: each distinct winner once
     (a point often wins several channels), its last layer one GEMM, at most ``B x C_out`` rows instead of
-    ``B x N``. Same values and the same (sub)gradient as max-pooling the full per-point features.
+    ``B x N`` (padded to a multiple of :data:`WINNER_ROWS_BUCKET`, so that GEMM shapes repeat). Same
+    values and the same (sub)gradient as max-pooling the full per-point features.
 
     :param observation_space: a point-cloud ``Box((k*N, C))``.
     :param features_dim: output features.
@@ -168,7 +182,9 @@ class PointNetExtractor(BaseFeaturesExtractor):
             # the winner of (b, c)
             flat_winners = (winners + n * th.arange(b, device=winners.device)[:, None]).reshape(-1)
             distinct, which = th.unique(flat_winners, return_inverse=True)
-            scores = self.point_out(self.point_mlp(observations.reshape(b * n, c_in)[distinct]))
+            # padded rows are computed and never selected: zero gradient, the same numbers
+            rows = pad_rows_to_bucket(distinct)
+            scores = self.point_out(self.point_mlp(observations.reshape(b * n, c_in)[rows]))
             channels = th.arange(winners.shape[1], device=winners.device)
             pooled = scores[which.reshape(winners.shape), channels]
         else:  # inference (targets, acting): chunk by chunk, without indices
