@@ -32,9 +32,9 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     budgets |= {"ball_in_cup-catch": 25_000, "finger-spin": 50_000, "walker-walk": 50_000}
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
-    # three agents per task, the paper-code preset on cartpole-swingup, PointPatch ST and the bf16 CNN on
-    # cheetah-run, one-hot with the walls cropped on reacher-easy
-    assert len(EXP.agents) == 3 * 6 + 4 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    # three agents per task, the paper-code preset and bf16 late fusion on cartpole-swingup, PointPatch ST
+    # and the bf16 CNN on cheetah-run, one-hot with the walls cropped on reacher-easy
+    assert len(EXP.agents) == 3 * 6 + 5 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
@@ -58,6 +58,9 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
             assert kwargs == {**TEMPORAL_ENCODER_KWARGS["pointpatch_st"], "features_dim": DMC_FEATURES_DIM}
         else:
             assert encoder == ("pointnet_late" if "late fusion" in agent.label else "pointnet")
+            bf16 = "bf16" in agent.label
+            assert hp["policy_kwargs"].get("mixed_precision") == ("bf16" if bf16 else None)
+            assert not bf16 or (task, encoder) == ("cartpole-swingup", "pointnet_late")
             assert hp["policy_kwargs"]["features_extractor_kwargs"]["mlp_dims"] == [32, 64, 128]
 
 
@@ -100,7 +103,7 @@ def test_tasks_and_agents_are_selected_by_name():
         "reacher-easy DrQ CNN RGB 3 frames",
     ]
     assert len(select_agents(EXP, "reacher-easy", None)) == 4  # and one-hot with the walls cropped
-    assert len(select_agents(EXP, "cartpole-swingup", None)) == 4  # and the paper code's preset
+    assert len(select_agents(EXP, "cartpole-swingup", None)) == 5  # + paper-code preset, bf16 late fusion
     with pytest.raises(ValueError, match="no task"):
         select_agents(EXP, "cheetah-walk", None)
 

@@ -382,8 +382,10 @@ PLANET100K_AGENTS = {
 #: transformer (issue 25), at the temporal experiments' CPU sizes (:data:`TEMPORAL_ENCODER_KWARGS`), and the
 #: CNN in bf16 (2.2x faster on a CPU with bf16 units; its learning against the fp32 CNN's is what it tests);
 #: on reacher-easy, one-hot PointNet with the arena walls cropped (``ARENA_CROPS``: under the paper's ground
-#: split the walls are 60% of the agent points, the arm 13%)
+#: split the walls are 60% of the agent points, the arm 13%); on cartpole-swingup, late fusion in bf16 (its
+#: learning against the fp32 seeds decides whether ``"auto"`` may run it in bf16, as it runs PointNet)
 PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]] = {
+    ("cartpole", "swingup"): {"DrQ PointNet late fusion bf16": ("pointcloud", "pointnet_late")},
     ("cheetah", "run"): {
         "DrQ PointPatch ST": ("pointcloud", "pointpatch_st"),
         "DrQ CNN RGB bf16": ("rgb", None),
@@ -393,6 +395,7 @@ PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]
 #: Overrides of an extra agent beyond its encoder's sizes
 PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
     "DrQ CNN RGB bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
+    "DrQ PointNet late fusion bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
 }
 #: Env kwargs of an extra agent beyond the task's
 PLANET100K_EXTRA_ENV_KWARGS: dict[str, dict[str, Any]] = {

@@ -108,6 +108,7 @@ AGENT_COLORS = {
     "DrQ PointPatch ST": "tab:purple",
     "DrQ CNN RGB bf16": "tab:orange",
     "DrQ PointNet one-hot walls cropped": "tab:cyan",
+    "DrQ PointNet late fusion bf16": "tab:olive",
 }
 
 
