@@ -1,6 +1,6 @@
 """One DrQ update with each temporal encoder at the temporal experiment's settings, and where its time goes.
 
-``python benchmarks/temporal_step.py --frames 2 --steps 20``
+``python benchmarks/temporal_step.py --frames 2 --steps 20 [--fp32 | --bf16]``
 
 The agents of the ``temporal`` experiment (MovingReacher3D, the Reacher3D CPU sizes: batch 32, K = M = 2,
 256 x 256 heads, PointNet ``[32, 64, 128]`` -> 128) with ``--frames`` frames act ``learning_starts`` random
@@ -32,13 +32,18 @@ from sb3_pointcloud.registry import make_env
 ENCODERS = ("PointNet one-hot", "PointNet late fusion", "PointPatch ST")
 
 
-def build(label: str, device: str, fp32: bool = False) -> Any:
-    """The agent ``label`` of the temporal experiment with a replay buffer filled by its random warm-up
-    (``fp32``: ``mixed_precision=None``, as ``"auto"`` resolves on a CPU without bf16 units)."""
+#: ``--precision``: the policies' ``mixed_precision`` (``"fp32"``: ``None``, as ``"auto"`` resolves on a CPU
+#: without bf16 units; ``"bf16"``: every encoder in bf16; ``"auto"``: PointNet bf16 on a CPU with bf16 units)
+PRECISIONS = {"auto": "auto", "fp32": None, "bf16": "bf16"}
+
+
+def build(label: str, device: str, precision: str = "auto") -> Any:
+    """The agent ``label`` of the temporal experiment with a replay buffer filled by its random warm-up,
+    its encoder in ``precision`` (a key of :data:`PRECISIONS`)."""
     agent = next(a for a in get_experiment("temporal").agents if a.label == label)
     hp, settings, _ = agent_hyperparams(agent)
-    if fp32:
-        hp["policy_kwargs"] = {**hp.get("policy_kwargs", {}), "mixed_precision": None}
+    if precision != "auto":
+        hp["policy_kwargs"] = {**hp.get("policy_kwargs", {}), "mixed_precision": PRECISIONS[precision]}
     env = make_env(agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
     policy = hp.pop("policy")
     model = get_algo(agent.algo)(policy, env, seed=0, device=device, verbose=0, **hp)
@@ -93,16 +98,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--warmup", type=int, default=3, help="untimed updates per agent")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument(
+    precision = parser.add_mutually_exclusive_group()
+    precision.add_argument(
         "--fp32",
         action="store_true",
         help="every encoder in fp32 (on a CPU with bf16 units, 'auto' runs PointNet in bf16)",
     )
+    precision.add_argument("--bf16", action="store_true", help="every encoder in bf16 (like with like)")
     args = parser.parse_args(argv)
+    chosen = "fp32" if args.fp32 else "bf16" if args.bf16 else "auto"
     th.set_num_threads(args.threads)
     frames = f"{args.frames} frame" + ("s" if args.frames > 1 else "")
     labels = [f"DrQ {encoder} {frames}" for encoder in ENCODERS]
-    models = [build(label, args.device, args.fp32) for label in labels]
+    models = [build(label, args.device, chosen) for label in labels]
     times: list[list[float]] = [[] for _ in models]
     for i in range(args.warmup + args.steps):
         for model, model_times in zip(models, times, strict=True):
@@ -112,7 +120,7 @@ def main(argv: list[str] | None = None) -> None:
     medians = [statistics.median(t) for t in times]
     print(
         f"MovingReacher3D, {frames}, {args.threads} thread(s), "
-        f"{'fp32' if args.fp32 else 'mixed_precision=auto'}, median of {args.steps} DrQ updates:",
+        f"{'mixed_precision=auto' if chosen == 'auto' else chosen}, median of {args.steps} DrQ updates:",
         flush=True,
     )
     for label, seconds in zip(labels, medians, strict=True):
