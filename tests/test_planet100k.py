@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from sb3_pointcloud.common.precision import cpu_has_bf16_units
 from sb3_pointcloud.envs.ids import ARENA_CROPS, PLANET_TASKS
 from sb3_pointcloud.experiments.__main__ import main, select_agents
 from sb3_pointcloud.experiments.configs import (
@@ -133,9 +134,16 @@ def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(t
         assert list(evaluations["timesteps"]) == [13 * i for i in range(1, 11)]  # every 10% of 130 steps
         done = json.loads((run_dir(out, agent, 0) / "done.json").read_text())
         assert done["eval_return"] == pytest.approx(evaluations["mean"][-1])  # the last one, not a rerun
+        # what "auto" picked on this CPU, recorded per run (bf16 for PointNet and the CNN on bf16 units)
+        auto_bf16 = cpu_has_bf16_units() and "late fusion" not in agent.label
+        assert done["encoder_precision"] == ("bf16" if auto_bf16 else "fp32")
     random = {"cartpole-swingup": 20.0}
     text = table(results, random)
-    assert "| cartpole-swingup |" in text and "759 ± 92" in text and "(1)" in text
+    assert (
+        "| cartpole-swingup |" in text
+        and "759 ± 92" in text
+        and f"(1: 1 {done['encoder_precision']})" in text
+    )
     assert any("random" in line for line in goals(results, random))
     figure = plot(results, random, tmp_path / "curves.png")
     assert figure.stat().st_size > 10_000
@@ -176,6 +184,26 @@ def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_
     assert plot(results, random, tmp_path / "curves.png").stat().st_size > 10_000
     del results["cheetah-run"]["DrQ PointPatch ST 3 frames"]
     assert "PointPatch" not in table(results, random)
+
+
+def test_the_table_counts_the_precisions_the_seeds_recorded():
+    steps = [2500 * i for i in range(1, 11)]
+
+    def run(value: float, **precision: str) -> dict:
+        return {"eval_return": value, "curve": (steps, [value] * 10), **precision}
+
+    results = {
+        "cheetah-run": {
+            "DrQ CNN RGB 3 frames": [
+                run(40),
+                run(60, encoder_precision="bf16"),
+                run(80, encoder_precision="bf16"),
+            ],
+            "DrQ PointNet one-hot 3 frames": [run(100), run(120)],  # runs from before the field
+        }
+    }
+    text = table(results, {"cheetah-run": 11.0})
+    assert "| cheetah-run | 110 ± 10 (2) | - | 60 ± 16 (3: 2 bf16, 1 unrecorded) |" in text
 
 
 def test_the_reacher_goal_is_checked_for_the_cropped_clouds_too(tmp_path):

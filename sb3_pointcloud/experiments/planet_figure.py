@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +92,15 @@ def _mean_std(values: list[float]) -> str:
     return f"{np.mean(values):.0f} ± {np.std(values):.0f}" if values else "-"
 
 
+def _seeds(runs: list[dict[str, Any]]) -> str:
+    """``"2"``, or with the encoders' precisions where the runs recorded them (``done.json``'s
+    ``encoder_precision``, since session 14): ``"2: 1 fp32, 1 bf16"``."""
+    counts = Counter(run.get("encoder_precision", "unrecorded") for run in runs)
+    if set(counts) == {"unrecorded"}:
+        return str(len(runs))
+    return f"{len(runs)}: " + ", ".join(f"{n} {precision}" for precision, n in sorted(counts.items()))
+
+
 #: The temporal encoders of the table, of which the best is held against the CNN on cheetah-run
 TEMPORAL_AGENTS = ("DrQ PointNet late fusion", "DrQ PointPatch ST")
 #: The CNN agents (image observations) the cheetah-run goal holds the best temporal encoder against
@@ -129,7 +139,7 @@ def table(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
         for agent in agents:
             runs = results[task].get(agent, [])
             returns = [r["eval_return"] for r in runs]
-            cells.append(f"{_mean_std(returns)} ({len(runs)})" if runs else "-")
+            cells.append(f"{_mean_std(returns)} ({_seeds(runs)})" if runs else "-")
         drq = "{:.0f} ± {:.0f}".format(*DRQ_PIXEL_100K[task])
         lines.append(
             f"| {task} | " + " | ".join(cells) + f" | {drq} | {random.get(task, float('nan')):.0f} |"

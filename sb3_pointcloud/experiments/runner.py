@@ -166,6 +166,14 @@ class RunSpec:
         return dict(agent=self.agent.to_dict(), seed=self.seed, timesteps=self.timesteps)
 
 
+def encoder_precision(model: Any) -> str:
+    """``"bf16"`` where one of the policy's encoders ran under bf16 autocast (asked for, or what
+    ``mixed_precision="auto"`` picked on this machine), else ``"fp32"``: recorded in ``done.json``, since the
+    same config runs in different precisions on different CPUs."""
+    ran = {getattr(module, "mixed_precision", None) for module in model.policy.modules()}
+    return "bf16" if "bf16" in ran else "fp32"
+
+
 def execute(spec: RunSpec) -> dict[str, Any]:
     """Train one agent for one seed into ``spec.path`` (from scratch), evaluate it and write ``done.json``.
 
@@ -222,6 +230,7 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         steps_per_s=spec.timesteps / wall,
         final_train_return=final_training_return(path / MONITOR, spec.final_window),
         hyperparams_source=source,
+        encoder_precision=encoder_precision(model),
     )
     if spec.eval_episodes > 0:
         last = periodic_evaluations(path)
