@@ -66,8 +66,9 @@ def test_knn_patches_match_brute_force_and_skip_invalid_points():
 
 
 def test_patch_max_gives_amax_values_and_gradients_with_and_without_autograd():
-    """The tokenizer pools with ``max`` under autograd and ``amax`` without: the same tokens, and the same
-    weight gradients as ``amax``'s even where a patch holds copies of one point (ties)."""
+    """The tokenizer pools with ``max`` under autograd and ``amax`` without, its last bias added after the
+    pool: the tokens and weight gradients of the plain mini-PointNet + ``amax``, even where a patch holds
+    copies of one point (ties)."""
     th.manual_seed(0)
     tokenizer = PatchTokenizer(6, num_patches=4, patch_size=8, mlp_dims=(8,), width=16).double()
     points = clouds(3, 12)

@@ -31,6 +31,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
+from torch.nn import functional as F
 
 from sb3_pointcloud.common.precision import autocast, check_mixed_precision
 from sb3_pointcloud.common.preprocessing import check_batch_shape
@@ -135,12 +136,16 @@ class PatchTokenizer(nn.Module):
         centres = points[th.arange(b, device=points.device)[:, None], centre_index, :3]  # (B, m, 3)
         patches = points[th.arange(b, device=points.device)[:, None, None], patch_index]  # (B, m, k, C)
         local = th.cat([patches[..., :3] - centres[:, :, None], patches[..., 3:]], dim=-1)
-        features = self.point_mlp(local)  # (B, m, k, width)
+        # the last layer's bias is added after the max (max_k(h_k W^T) + b, the same numbers): on CPU an
+        # addmm first copies the bias into all B x m x k output rows, and its gradient sums over them
+        last = self.point_mlp[-1]
+        features = F.linear(self.point_mlp[:-1](local), last.weight)  # (B, m, k, width)
         # max over the patch. With autograd, ``max`` (one index per patch and channel to backpropagate
         # through) beats ``amax``, whose backward builds an equality mask over every point; without,
         # ``amax`` is ~20x faster than ``max`` (which computes the indices). Ties are copies of one point:
         # the weight gradients are equal either way.
         tokens = features.max(dim=2).values if th.is_grad_enabled() else features.amax(dim=2)
+        tokens = tokens + last.bias.to(tokens.dtype)
         return tokens + self.centre_embedding(centres), centres
 
 
