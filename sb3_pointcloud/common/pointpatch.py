@@ -139,6 +139,7 @@ class PatchTokenizer(nn.Module):
         # the last layer's bias is added after the max (max_k(h_k W^T) + b, the same numbers): on CPU an
         # addmm first copies the bias into all B x m x k output rows, and its gradient sums over them
         last = self.point_mlp[-1]
+        assert isinstance(last, nn.Linear)  # mlp_ln ends with its Linear (no activation)
         features = F.linear(self.point_mlp[:-1](local), last.weight)  # (B, m, k, width)
         # max over the patch. With autograd, ``max`` (one index per patch and channel to backpropagate
         # through) beats ``amax``, whose backward builds an equality mask over every point; without,
