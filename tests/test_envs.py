@@ -278,6 +278,12 @@ def test_agent_geom_shares_find_reacher_walls_and_the_crop_removes_them(capsys):
         agent_geom_shares(REACHER_ID, frames=1)
     stats_main(["--env", env_id, "--by-geom"])
     assert "wall_x" in capsys.readouterr().out
+    stats_main(["--env", env_id, "--by-geom", "--crop", "reacher"])  # by name, or as six numbers
+    assert "wall_x" not in capsys.readouterr().out
+    stats_main(["--env", env_id, "--episodes", "1", "--steps", "1", "--crop=-0.29,-0.29,-1,0.29,0.29,1"])
+    assert "agent" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        stats_main(["--env", env_id, "--crop", "0,1"])
 
 
 def test_vec_envs():

@@ -17,6 +17,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sb3_pointcloud.envs.ids import ARENA_CROPS
+
 
 @dataclass
 class GroupStats:
@@ -152,6 +154,19 @@ def format_table(stats: dict[str, GroupStats]) -> str:
     return "\n".join(lines)
 
 
+def parse_crop(text: str, parser: argparse.ArgumentParser) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """``--crop``: a name of :data:`~sb3_pointcloud.envs.ids.ARENA_CROPS` or six comma-separated numbers."""
+    if text in ARENA_CROPS:
+        return ARENA_CROPS[text]
+    try:
+        numbers = [float(x) for x in text.split(",")]
+    except ValueError:
+        numbers = []
+    if len(numbers) != 6:
+        parser.error(f"--crop {text!r}: not one of {sorted(ARENA_CROPS)} nor six comma-separated numbers")
+    return tuple(numbers[:3]), tuple(numbers[3:])
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description="Per-group point counts (before sampling) of a point-cloud env"
@@ -165,13 +180,20 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help=f"DMC: the agent points' share on each geom ({GEOM_SHARE_FRAMES} frames)",
     )
+    parser.add_argument(
+        "--crop",
+        default=None,
+        help=f"DMC: a world box cut before the ground split, a name of ARENA_CROPS "
+        f"({', '.join(ARENA_CROPS)}) or six numbers, --crop=low_x,low_y,low_z,high_x,high_y,high_z",
+    )
     args = parser.parse_args(argv)
+    env_kwargs = {} if args.crop is None else {"crop": parse_crop(args.crop, parser)}
     if args.by_geom:
-        shares = agent_geom_shares(args.env, seed=args.seed)
+        shares = agent_geom_shares(args.env, seed=args.seed, env_kwargs=env_kwargs)
         print(f"{args.env}: agent points (before sampling) by geom, {GEOM_SHARE_FRAMES} random-policy frames")
         print("\n".join(f"{name:<24} {100 * share:5.1f}%" for name, share in shares.items()))
         return
-    stats = point_statistics(args.env, args.episodes, args.steps, args.seed)
+    stats = point_statistics(args.env, args.episodes, args.steps, args.seed, env_kwargs)
     print(f"{args.env}: {args.episodes} random-policy episodes, counts per frame before sampling")
     print(format_table(stats))
 
