@@ -248,6 +248,7 @@ def test_fused_pool_differentiable_pass_has_bucketed_rows():
     padded = pad_rows_to_bucket(index, bucket=8)
     assert padded.tolist() == [3, 1, 4, 4, 4, 4, 4, 4]
     assert pad_rows_to_bucket(th.arange(8), bucket=8).tolist() == list(range(8))
+    assert pad_rows_to_bucket(th.arange(0), bucket=8).tolist() == []
     th.manual_seed(0)
     ext = PointNetExtractor(CLOUD, mlp_dims=(8, 16, 32)).double()
     rows = []

@@ -70,9 +70,9 @@ WINNER_ROWS_BUCKET = 256
 
 
 def pad_rows_to_bucket(index: th.Tensor, bucket: int = WINNER_ROWS_BUCKET) -> th.Tensor:
-    """``index`` (1-D, non-empty) with its last entry repeated up to a multiple of ``bucket`` entries."""
+    """``index`` (1-D) with its last entry repeated up to a multiple of ``bucket`` entries (empty: as is)."""
     padding = -len(index) % bucket
-    return th.cat([index, index[-1:].expand(padding)]) if padding else index
+    return th.cat([index, index[-1:].expand(padding)]) if padding and len(index) else index
 
 
 def _chunk_samples(x: th.Tensor, dtype: th.dtype = th.float32) -> int:
