@@ -32,8 +32,9 @@ from sb3_pointcloud.registry import make_env
 ENCODERS = ("PointNet one-hot", "PointNet late fusion", "PointPatch ST")
 
 
-#: ``--precision``: the policies' ``mixed_precision`` (``"fp32"``: ``None``, as ``"auto"`` resolves on a CPU
-#: without bf16 units; ``"bf16"``: every encoder in bf16; ``"auto"``: PointNet bf16 on a CPU with bf16 units)
+#: The policies' ``mixed_precision`` per precision flag (``"fp32"``: ``None``, as ``"auto"`` resolves on a
+#: CPU without bf16 units; ``"bf16"``: every encoder in bf16; ``"auto"``: PointNet and late fusion in bf16 on
+#: a CPU with bf16 units)
 PRECISIONS = {"auto": "auto", "fp32": None, "bf16": "bf16"}
 
 

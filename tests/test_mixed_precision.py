@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from envs import TINY, RandomImageEnv, make_env
+from envs import TINY, RandomCloudEnv, RandomImageEnv, make_env
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
@@ -121,6 +121,25 @@ def test_auto_precision_is_bf16_for_the_drq_cnn_on_a_cpu_with_bf16_units(monkeyp
     assert (
         DrQ.load(tmp_path / "cnn.zip", device="cpu").critic.features_extractor.requested_precision == "auto"
     )
+
+
+def test_auto_precision_reaches_late_fusion_frame_encoder(monkeypatch):
+    """Late fusion's per-frame PointNet gets ``"auto"`` (bf16 on a CPU with bf16 units); motion features do
+    not (no bf16 learning run of them)."""
+    env = RandomCloudEnv(frame_stack=2, n_points=16)
+    kwargs = dict(features_extractor_class="pointnet_late", net_arch=[16])
+    model = DrQ("PointCloudPolicy", env, policy_kwargs=kwargs, **TINY)
+    frame_encoder = model.critic.features_extractor.frame_encoder
+    assert frame_encoder.requested_precision == "auto"
+    model.learn(total_timesteps=8)
+    obs = th.as_tensor(model.observation_space.sample()[None]).float()
+    for units, expected in ((True, "bf16"), (False, None)):
+        monkeypatch.setattr(precision, "cpu_has_bf16_units", lambda units=units: units)
+        assert model.critic.features_extractor(obs).dtype == th.float32
+        assert frame_encoder.mixed_precision == expected
+    motion_kwargs = dict(features_extractor_class="pointnet_motion", net_arch=[16])
+    motion = DrQ("PointCloudPolicy", env, policy_kwargs=motion_kwargs, **TINY)
+    assert motion.critic.features_extractor.encoder.mixed_precision is None
 
 
 def test_auto_precision_leaves_other_extractors_and_explicit_choices_alone():

@@ -134,8 +134,8 @@ def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(t
         assert list(evaluations["timesteps"]) == [13 * i for i in range(1, 11)]  # every 10% of 130 steps
         done = json.loads((run_dir(out, agent, 0) / "done.json").read_text())
         assert done["eval_return"] == pytest.approx(evaluations["mean"][-1])  # the last one, not a rerun
-        # what "auto" picked on this CPU, recorded per run (bf16 for PointNet and the CNN on bf16 units)
-        auto_bf16 = cpu_has_bf16_units() and "late fusion" not in agent.label
+        # what "auto" picked on this CPU, recorded per run (bf16 for PointNet, late fusion and the CNN)
+        auto_bf16 = cpu_has_bf16_units()
         assert done["encoder_precision"] == ("bf16" if auto_bf16 else "fp32")
     random = {"cartpole-swingup": 20.0}
     text = table(results, random)

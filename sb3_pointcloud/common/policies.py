@@ -24,6 +24,7 @@ from torch import nn
 from sb3_pointcloud.common.checks import CheckedObservationsMixin, check_finite_observation
 from sb3_pointcloud.common.extractors import default_extractor_class, get_extractor_class
 from sb3_pointcloud.common.precision import AUTO_PRECISION, check_mixed_precision
+from sb3_pointcloud.common.temporal import LateFusionPointNetExtractor
 from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor
 
 #: Paper's actor log-std bounds (Appendix A), tighter than SB3's ``[-20, 2]``.
@@ -113,8 +114,8 @@ class PointCloudPolicy(CheckedObservationsMixin, SACPolicy):
     :param mixed_precision: ``"bf16"``: the features extractor runs under bf16 autocast (fp32 master
         weights, fp32 features, so the actor / critic heads, losses and targets stay fp32); ``None``: fp32;
         ``"auto"`` (default): on a CPU with bf16 matrix units (AMX / AVX512-BF16), bf16 for PointNet (with
-        compiled passes) and the DrQ CNN, where bf16 is measured to train as well and 2x faster; fp32 for
-        the other extractors, other CPUs and GPUs
+        compiled passes), late fusion's per-frame PointNet and the DrQ CNN, where bf16 is measured to train
+        as well and ~1.5-2x faster; fp32 for the other extractors, other CPUs and GPUs
         (:func:`~sb3_pointcloud.common.precision.resolve_auto_precision`).
     :param kwargs: the other parameters are those of :class:`~stable_baselines3.sac.policies.SACPolicy`.
     """
@@ -145,8 +146,11 @@ class PointCloudPolicy(CheckedObservationsMixin, SACPolicy):
         features_extractor_class = get_extractor_class(features_extractor_class)
         self.mixed_precision = check_mixed_precision(mixed_precision, allow_auto=True)
         if mixed_precision == AUTO_PRECISION:
-            # where it is measured: PointNet and the DrQ CNN; the extractor's own kwargs win
-            if issubclass(features_extractor_class, (PointNetExtractor, DrQCNNExtractor)):
+            # where it is measured: PointNet, late fusion's per-frame PointNet and the DrQ CNN; the
+            # extractor's own kwargs win
+            if issubclass(
+                features_extractor_class, (PointNetExtractor, LateFusionPointNetExtractor, DrQCNNExtractor)
+            ):
                 features_extractor_kwargs = {
                     "mixed_precision": AUTO_PRECISION,
                     **(features_extractor_kwargs or {}),

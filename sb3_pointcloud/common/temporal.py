@@ -72,7 +72,8 @@ class LateFusionPointNetExtractor(BaseFeaturesExtractor):
     :param features_dim: output features.
     :param frame_features_dim: features of each frame (default ``features_dim``).
     :param mlp_dims: widths of the shared per-point MLP.
-    :param mixed_precision: ``"bf16"`` or ``None``, as for :class:`PointNetExtractor`.
+    :param mixed_precision: ``"bf16"``, ``"auto"`` or ``None``, as for :class:`PointNetExtractor` (the frame
+        encoder's; :class:`~sb3_pointcloud.common.policies.PointCloudPolicy` passes ``"auto"``).
     :param pointnet_kwargs: the frame encoder's other :class:`PointNetExtractor` arguments (``fused_pool``,
         ``compile_passes``, ``ignore_first_ln``).
     """
