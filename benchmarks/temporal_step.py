@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> None:
     precision.add_argument(
         "--fp32",
         action="store_true",
-        help="every encoder in fp32 (on a CPU with bf16 units, 'auto' runs PointNet in bf16)",
+        help="every encoder in fp32 (on a CPU with bf16 units, 'auto' runs PointNet and late fusion in bf16)",
     )
     precision.add_argument("--bf16", action="store_true", help="every encoder in bf16 (like with like)")
     args = parser.parse_args(argv)

@@ -241,7 +241,8 @@ def test_cnn_rejects_other_spaces():
 
 def test_fused_pool_differentiable_pass_has_bucketed_rows():
     """The distinct winners are padded to a multiple of WINNER_ROWS_BUCKET rows (GEMM shapes repeat across
-    batches, so oneDNN reuses its kernels), and the padding changes neither output nor gradient."""
+    batches, so oneDNN reuses its kernels); that the padded pass keeps the reference's outputs and gradients
+    is test_fused_pool_matches_reference's check."""
     from sb3_pointcloud.common.torch_layers import WINNER_ROWS_BUCKET, pad_rows_to_bucket
 
     index = th.tensor([3, 1, 4])

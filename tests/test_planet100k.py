@@ -135,8 +135,7 @@ def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(t
         done = json.loads((run_dir(out, agent, 0) / "done.json").read_text())
         assert done["eval_return"] == pytest.approx(evaluations["mean"][-1])  # the last one, not a rerun
         # what "auto" picked on this CPU, recorded per run (bf16 for PointNet, late fusion and the CNN)
-        auto_bf16 = cpu_has_bf16_units()
-        assert done["encoder_precision"] == ("bf16" if auto_bf16 else "fp32")
+        assert done["encoder_precision"] == ("bf16" if cpu_has_bf16_units() else "fp32")
     random = {"cartpole-swingup": 20.0}
     text = table(results, random)
     assert (
