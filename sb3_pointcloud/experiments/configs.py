@@ -392,6 +392,10 @@ PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]
     },
     ("reacher", "easy"): {"DrQ PointNet one-hot walls cropped": ("pointcloud", "pointnet")},
 }
+#: On every task, a reference beside the agents: DrQ on dm_control's *state vector* (3 stacked, no
+#: augmentation, the same heads / batch / buffer / RL settings, an MLP instead of an encoder). Where it learns
+#: and the point agents do not, the RL settings are not what fails, the observation or its encoder is.
+PLANET100K_REFERENCE_AGENTS: dict[str, tuple[str, str | None]] = {"DrQ state": ("state", None)}
 #: Overrides of an extra agent beyond its encoder's sizes
 PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
     "DrQ CNN RGB bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
@@ -408,6 +412,16 @@ PLANET100K_CPU_OVERRIDES: dict[str, Any] = {
 }
 PLANET100K_CNN_OVERRIDES: dict[str, Any] = {
     k: v for k, v in MULTISTEP_CNN_OVERRIDES.items() if k != "buffer_size"
+}
+#: The state reference's: DrQ's ``MlpPolicy`` with the shared heads (a string, so that it replaces the zoo
+#: entry's CNN ``policy_kwargs`` instead of merging into them), no augmentation
+PLANET100K_STATE_OVERRIDES: dict[str, Any] = {
+    **{k: v for k, v in PLANET100K_CNN_OVERRIDES.items() if k != "policy_kwargs"},
+    "policy": "MlpPolicy",
+    "augmentations": None,
+    "policy_kwargs": "dict(net_arch={}, log_std_bounds=(-10.0, 2.0))".format(
+        PLANET100K_CNN_OVERRIDES["policy_kwargs"]["net_arch"]
+    ),
 }
 
 
@@ -439,7 +453,11 @@ def _planet100k_agents() -> list[AgentConfig]:
     agents = []
     for domain, task in PLANET_ACTION_REPEAT:
         budget = planet100k_budget(domain, task)
-        task_agents = {**PLANET100K_AGENTS, **PLANET100K_EXTRA_AGENTS.get((domain, task), {})}
+        task_agents = {
+            **PLANET100K_AGENTS,
+            **PLANET100K_EXTRA_AGENTS.get((domain, task), {}),
+            **PLANET100K_REFERENCE_AGENTS,
+        }
         for name, (obs_mode, encoder) in task_agents.items():
             label = f"{task_label(domain, task)} {name} {frames_label(DMC_FRAME_STACK)}"
             agent = dmc_agent(
@@ -451,7 +469,11 @@ def _planet100k_agents() -> list[AgentConfig]:
                 frame_stack=DMC_FRAME_STACK,
                 **PLANET100K_EXTRA_ENV_KWARGS.get(name, {}),
             )
-            if encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads / batch / K, M
+            if obs_mode == "state":
+                agent.hyperparams_key = "default"  # drq.yml's DMC settings (no entry for state ids) ...
+                agent.env_kwargs["obs_mode"] = obs_mode  # ... whose env_kwargs say rgb
+                sizes = PLANET100K_STATE_OVERRIDES
+            elif encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads / batch / K, M
                 sizes = PLANET100K_CNN_OVERRIDES
             else:
                 sizes = merge_overrides(

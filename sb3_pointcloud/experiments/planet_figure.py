@@ -24,6 +24,8 @@ from sb3_pointcloud.experiments.configs import (
     EXPERIMENTS,
     PLANET100K_AGENTS,
     PLANET100K_EXTRA_AGENTS,
+    PLANET100K_PRESET_AGENT,
+    PLANET100K_REFERENCE_AGENTS,
     split_task_label,
     task_label,
 )
@@ -110,6 +112,13 @@ CNN_AGENTS = tuple(
     for name, (obs_mode, _) in agents.items()
     if obs_mode == "rgb"
 )
+#: The point-cloud agents, which the random-level goal is checked for
+POINT_AGENTS = tuple(
+    name
+    for agents in (PLANET100K_AGENTS, *PLANET100K_EXTRA_AGENTS.values())
+    for name, (obs_mode, _) in agents.items()
+    if obs_mode == "pointcloud"
+) + (PLANET100K_PRESET_AGENT,)
 #: A colour per agent of the figure
 AGENT_COLORS = {
     "DrQ PointNet one-hot": "tab:blue",
@@ -119,12 +128,15 @@ AGENT_COLORS = {
     "DrQ CNN RGB bf16": "tab:orange",
     "DrQ PointNet one-hot walls cropped": "tab:cyan",
     "DrQ PointNet late fusion bf16": "tab:olive",
+    "DrQ state": "tab:brown",
 }
 
 
 def agent_names(results: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
-    """The three agents, then the extra ones (:data:`PLANET100K_EXTRA_AGENTS`) that have runs."""
+    """The three agents, then the extra ones (:data:`PLANET100K_EXTRA_AGENTS`) and the state reference
+    (:data:`PLANET100K_REFERENCE_AGENTS`) that have runs."""
     extra = [name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents]
+    extra += list(PLANET100K_REFERENCE_AGENTS)
     ran = {agent for by_agent in results.values() for agent in by_agent}
     return [*PLANET100K_AGENTS, *(name for name in extra if f"{name} 3 frames" in ran)]
 
@@ -175,7 +187,7 @@ def goals(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
             lines.append(f"cheetah-run: {claim}: {verdict}")
     for task, by_agent in results.items():
         for agent, runs in by_agent.items():
-            if "CNN" not in agent:  # every point-cloud agent
+            if agent.removesuffix(" 3 frames") in POINT_AGENTS:
                 value = float(np.mean([r["eval_return"] for r in runs]))
                 above = value > random[task] + 0.05 * (1000 - random[task])
                 lines.append(

@@ -1,0 +1,137 @@
+"""What of a PlaNet task's state each point encoder can read from the stacked clouds, learned supervised.
+
+``python benchmarks/dmc_state_probe.py --task ball_in_cup-catch --samples 6000 --steps 3000``
+
+A diagnostic for issue 24's PlaNet-100k gap. DrQ on the *state vector*, with the PlaNet-100k agents' RL
+settings (batch 32, K = M = 1, 256 x 256 heads, lr 1e-3), solves ball_in_cup-catch in 25k agent steps
+(docs/results.md), while the point agents stay near the random policy: so the RL settings are not what
+fails, the observation or its encoder is. This probe asks which part. Random-policy episodes of the task's
+PlaNet-100k env (3 stacked clouds, ``include_state=True``) are labelled with dm_control's state of the last
+frame, standardised per dimension. Each encoder, with the PlaNet-100k agents' kwargs (``features_dim=50``),
+plus a ReLU-MLP head (256) regresses the state from the cloud with Adam (lr 1e-3, batch 32) for ``--steps``
+steps; printed is the held-out R^2 (1: read exactly, 0: no better than the mean) of each of dm_control's
+observation groups (e.g. ball_in_cup: ``position`` = cup x, z, ball x, z; ``velocity`` = their rates), per
+dimension. Positions need one frame, velocities the difference of two, so a low velocity R^2 beside a high
+position R^2 points at the frame stacking, a low position R^2 at the cloud itself (the points it holds).
+
+The held-out set is the last sixth of the episodes (whole episodes, so no frame of it is seen in training).
+
+Paper: https://arxiv.org/abs/2306.06799
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch as th
+
+from sb3_pointcloud.common.extractors import get_extractor_class
+from sb3_pointcloud.envs.dmc import make_dmc
+from sb3_pointcloud.experiments.configs import DMC_FEATURES_DIM, PLANET100K_CPU_OVERRIDES
+from sb3_pointcloud.experiments.configs import temporal_encoder_overrides
+
+#: The PlaNet-100k point agents' encoders (``planet-100k`` experiment): one-hot stacking and late fusion
+ENCODERS = ("pointnet", "pointnet_late")
+
+
+def encoder_kwargs(name: str) -> dict:
+    """The PlaNet-100k agent's ``features_extractor_kwargs`` of encoder ``name`` (without its class)."""
+    sizes = PLANET100K_CPU_OVERRIDES["policy_kwargs"]["features_extractor_kwargs"]
+    temporal = temporal_encoder_overrides(name, DMC_FEATURES_DIM)["policy_kwargs"]
+    kwargs = {**sizes, **temporal.get("features_extractor_kwargs", {})}
+    kwargs.pop("features_dim", None)
+    return kwargs
+
+
+def state_dataset(
+    domain: str, task: str, samples: int, seed: int = 0
+) -> tuple[th.Tensor, th.Tensor, list[tuple[str, slice]], int, object]:
+    """``samples`` stacked clouds of random-policy episodes, their last frame's state, the state's groups
+    (dm_control observation key, its slice), the index where the held-out episodes begin, the cloud space."""
+    env = make_dmc(domain, task, include_state=True)
+    spec = env.unwrapped._env.observation_spec()  # the flattened state's keys, in order
+    groups, start = [], 0
+    for key, array in spec.items():
+        size = int(np.prod(array.shape))
+        groups.append((key, slice(start, start + size)))
+        start += size
+    env.action_space.seed(seed)
+    clouds, states, episode_starts = [], [], []
+    episode = 0
+    while len(clouds) < samples:
+        obs, _ = env.reset(seed=seed + episode)
+        episode_starts.append(len(clouds))
+        done = False
+        while not done and len(clouds) < samples:
+            clouds.append(obs["points"])
+            states.append(obs["state"])
+            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            done = terminated or truncated
+        episode += 1
+    space = env.observation_space["points"]
+    env.close()
+    # held out: the episodes that begin in the last sixth
+    test_start = next(s for s in episode_starts if s >= samples * 5 // 6) if episode > 1 else samples
+    return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(states)), groups, test_start, space
+
+
+def probe(
+    name: str, clouds: th.Tensor, states: th.Tensor, test_start: int, steps: int, lr: float, space: object
+) -> np.ndarray:
+    """Held-out R^2 per state dimension of encoder ``name`` + head after ``steps`` supervised steps."""
+    th.manual_seed(0)
+    mean, std = states[:test_start].mean(0), states[:test_start].std(0).clamp_min(1e-6)
+    targets = (states - mean) / std
+    encoder = get_extractor_class(name)(space, DMC_FEATURES_DIM, **encoder_kwargs(name))
+    head = th.nn.Sequential(
+        th.nn.Linear(DMC_FEATURES_DIM, 256), th.nn.ReLU(), th.nn.Linear(256, states.shape[1])
+    )
+    optimizer = th.optim.Adam([*encoder.parameters(), *head.parameters()], lr=lr)
+    generator = th.Generator().manual_seed(0)
+    for _ in range(steps):
+        batch = th.randint(0, test_start, (32,), generator=generator)
+        loss = (head(encoder(clouds[batch])) - targets[batch]).square().mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with th.no_grad():
+        predicted = th.cat([head(encoder(chunk)) for chunk in clouds[test_start:].split(256)])
+    residual = (predicted - targets[test_start:]).square().mean(0)
+    total = (targets[test_start:] - targets[test_start:].mean(0)).square().mean(0).clamp_min(1e-12)
+    return (1 - residual / total).numpy()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--task", default="ball_in_cup-catch", help="a PlaNet task, domain-task")
+    parser.add_argument("--samples", type=int, default=6000)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    th.set_num_threads(args.threads)
+    domain, task = args.task.split("-", 1)
+    start = time.perf_counter()
+    clouds, states, groups, test_start, space = state_dataset(domain, task, args.samples)
+    print(
+        f"{args.task}: {args.samples} random-policy stacked clouds {tuple(clouds.shape[1:])} "
+        f"({time.perf_counter() - start:.0f} s), {len(clouds) - test_start} held out; "
+        f"{args.steps} steps at lr {args.lr:g}; held-out R^2 per state dimension:",
+        flush=True,
+    )
+    for name in args.encoders.split(","):
+        start = time.perf_counter()
+        r2 = probe(name, clouds, states, test_start, args.steps, args.lr, space)
+        cells = "  ".join(
+            f"{key} " + " ".join(f"{v:5.2f}" for v in r2[where]) for key, where in groups
+        )
+        print(f"  {name:<14} {cells}   ({time.perf_counter() - start:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
