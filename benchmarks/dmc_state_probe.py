@@ -29,8 +29,11 @@ import torch as th
 
 from sb3_pointcloud.common.extractors import get_extractor_class
 from sb3_pointcloud.envs.dmc import make_dmc
-from sb3_pointcloud.experiments.configs import DMC_FEATURES_DIM, PLANET100K_CPU_OVERRIDES
-from sb3_pointcloud.experiments.configs import temporal_encoder_overrides
+from sb3_pointcloud.experiments.configs import (
+    DMC_FEATURES_DIM,
+    PLANET100K_CPU_OVERRIDES,
+    temporal_encoder_overrides,
+)
 
 #: The PlaNet-100k point agents' encoders (``planet-100k`` experiment): one-hot stacking and late fusion
 ENCODERS = ("pointnet", "pointnet_late")
@@ -127,9 +130,7 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.encoders.split(","):
         start = time.perf_counter()
         r2 = probe(name, clouds, states, test_start, args.steps, args.lr, space)
-        cells = "  ".join(
-            f"{key} " + " ".join(f"{v:5.2f}" for v in r2[where]) for key, where in groups
-        )
+        cells = "  ".join(f"{key} " + " ".join(f"{v:5.2f}" for v in r2[where]) for key, where in groups)
         print(f"  {name:<14} {cells}   ({time.perf_counter() - start:.0f} s)", flush=True)
 
 

@@ -473,7 +473,7 @@ def _planet100k_agents() -> list[AgentConfig]:
                 agent.hyperparams_key = "default"  # drq.yml's DMC settings (no entry for state ids) ...
                 agent.env_kwargs["obs_mode"] = obs_mode  # ... whose env_kwargs say rgb
                 sizes = PLANET100K_STATE_OVERRIDES
-            elif encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads / batch / K, M
+            elif encoder is None:  # the CNN keeps the zoo file's encoder, takes the shared heads, batch, K, M
                 sizes = PLANET100K_CNN_OVERRIDES
             else:
                 sizes = merge_overrides(

@@ -113,12 +113,15 @@ CNN_AGENTS = tuple(
     if obs_mode == "rgb"
 )
 #: The point-cloud agents, which the random-level goal is checked for
-POINT_AGENTS = tuple(
-    name
-    for agents in (PLANET100K_AGENTS, *PLANET100K_EXTRA_AGENTS.values())
-    for name, (obs_mode, _) in agents.items()
-    if obs_mode == "pointcloud"
-) + (PLANET100K_PRESET_AGENT,)
+POINT_AGENTS = (
+    *(
+        name
+        for agents in (PLANET100K_AGENTS, *PLANET100K_EXTRA_AGENTS.values())
+        for name, (obs_mode, _) in agents.items()
+        if obs_mode == "pointcloud"
+    ),
+    PLANET100K_PRESET_AGENT,
+)
 #: A colour per agent of the figure
 AGENT_COLORS = {
     "DrQ PointNet one-hot": "tab:blue",
