@@ -16,6 +16,7 @@ from sb3_pointcloud.experiments.configs import (
     EXPERIMENTS,
     PLANET100K_AGENTS,
     PLANET100K_EXTRA_AGENTS,
+    PLANET100K_REFERENCE_AGENTS,
     TEMPORAL_ENCODER_KWARGS,
     planet100k_budget,
     task_label,
@@ -34,8 +35,9 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
     # three agents per task, the paper-code preset and bf16 late fusion on cartpole-swingup, PointPatch ST
-    # and the bf16 CNN on cheetah-run, one-hot with the walls cropped on reacher-easy
-    assert len(EXP.agents) == 3 * 6 + 5 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    # and the bf16 CNN on cheetah-run, one-hot with the walls cropped on reacher-easy; DrQ on the state on
+    # every task
+    assert len(EXP.agents) == 4 * 6 + 5 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
@@ -47,6 +49,15 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
         assert not cropped or task == "reacher-easy"
         # the same CPU sizes for heads, batch and K / M; the encoder by agent
         assert (hp["batch_size"], hp["K"], hp["M"], hp["policy_kwargs"]["net_arch"]) == (32, 1, 1, [256, 256])
+        if "DrQ state" in agent.label:  # the reference: an MLP on the state, no encoder, no augmentation
+            assert (hp["policy"], hp["augmentations"], settings["env_kwargs"]["obs_mode"]) == (
+                "MlpPolicy",
+                None,
+                "state",
+            )
+            assert source.endswith("drq.yml:default")
+            assert "features_extractor_class" not in hp["policy_kwargs"]
+            continue
         encoder = hp["policy_kwargs"]["features_extractor_class"]
         if "CNN" in agent.label:
             assert encoder == "cnn" and "drq.yml" in source and settings["env_kwargs"]["obs_mode"] == "rgb"
@@ -91,10 +102,14 @@ def test_every_agent_env_builds():
         assert env.observation_space.contains(obs)
         if settings["env_kwargs"]["obs_mode"] == "pointcloud":
             assert env.observation_space.layout.frame_stack == 3
+        elif settings["env_kwargs"]["obs_mode"] == "state":  # 3 stacked state vectors
+            one_frame = make_env(agent.env_id, {"obs_mode": "state", "frame_stack": 1})
+            assert env.observation_space.shape == (3 * one_frame.observation_space.shape[0],)
+            one_frame.close()
         else:
             assert env.observation_space.shape == (84, 84, 9)
         env.close()
-    assert len(seen) == 12
+    assert len(seen) == 18
 
 
 def test_tasks_and_agents_are_selected_by_name():
@@ -103,8 +118,8 @@ def test_tasks_and_agents_are_selected_by_name():
         "cheetah-run DrQ CNN RGB 3 frames",
         "reacher-easy DrQ CNN RGB 3 frames",
     ]
-    assert len(select_agents(EXP, "reacher-easy", None)) == 4  # and one-hot with the walls cropped
-    assert len(select_agents(EXP, "cartpole-swingup", None)) == 5  # + paper-code preset, bf16 late fusion
+    assert len(select_agents(EXP, "reacher-easy", None)) == 5  # + one-hot with the walls cropped, state
+    assert len(select_agents(EXP, "cartpole-swingup", None)) == 6  # + paper-code preset, bf16 late fusion
     with pytest.raises(ValueError, match="no task"):
         select_agents(EXP, "cheetah-walk", None)
 
@@ -112,7 +127,8 @@ def test_tasks_and_agents_are_selected_by_name():
 @pytest.mark.slow
 def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(tmp_path, capsys):
     out = tmp_path / "planet"
-    kinds = ",".join(f"{a} 3 frames" for a in PLANET100K_AGENTS)
+    names = [*PLANET100K_AGENTS, *PLANET100K_REFERENCE_AGENTS]
+    kinds = ",".join(f"{a} 3 frames" for a in names)
     args = [
         "planet-100k",
         "--tasks",
@@ -127,21 +143,24 @@ def test_a_tiny_run_of_each_agent_kind_writes_its_evaluations_table_and_figure(t
     args += ["--jobs", "1", "--hp", "learning_starts=64", "--eval-episodes", "1", "--out", str(out)]
     assert main(args) == 0
     results = collect(out)
-    assert sorted(results["cartpole-swingup"]) == sorted(f"{a} 3 frames" for a in PLANET100K_AGENTS)
+    assert sorted(results["cartpole-swingup"]) == sorted(f"{a} 3 frames" for a in names)
     for agent in select_agents(EXP, "cartpole-swingup", kinds):
         evaluations = periodic_evaluations(run_dir(out, agent, 0))
         assert evaluations is not None
         assert list(evaluations["timesteps"]) == [13 * i for i in range(1, 11)]  # every 10% of 130 steps
         done = json.loads((run_dir(out, agent, 0) / "done.json").read_text())
         assert done["eval_return"] == pytest.approx(evaluations["mean"][-1])  # the last one, not a rerun
-        # what "auto" picked on this CPU, recorded per run (bf16 for PointNet, late fusion and the CNN)
-        assert done["encoder_precision"] == ("bf16" if cpu_has_bf16_units() else "fp32")
+        # what "auto" picked on this CPU, recorded per run (bf16 for PointNet, late fusion and the CNN; the
+        # state reference has no encoder)
+        bf16 = cpu_has_bf16_units() and "state" not in agent.label
+        assert done["encoder_precision"] == ("bf16" if bf16 else "fp32")
     random = {"cartpole-swingup": 20.0}
     text = table(results, random)
     assert (
         "| cartpole-swingup |" in text
         and "759 ± 92" in text
-        and f"(1: 1 {done['encoder_precision']})" in text
+        and f"(1: 1 {'bf16' if cpu_has_bf16_units() else 'fp32'})" in text
+        and "DrQ state 3 frames" in text.splitlines()[0]
     )
     assert any("random" in line for line in goals(results, random))
     figure = plot(results, random, tmp_path / "curves.png")
@@ -176,6 +195,11 @@ def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_
     assert "cheetah-run: best temporal PointNet (DrQ PointPatch ST) 240 >= CNN 210: met" in lines
     assert "cheetah-run DrQ PointPatch ST 3 frames: 240 vs random 11: above the random level" in lines
     assert not any(line.startswith("cheetah-run DrQ CNN RGB") for line in lines)
+    results["cheetah-run"]["DrQ state 3 frames"] = [run(5)]  # a reference, not held to the random level
+    lines = goals(results, random)
+    assert not any(line.startswith("cheetah-run DrQ state") for line in lines)
+    assert "| 5 ± 0 (1) |" in table(results, random)
+    del results["cheetah-run"]["DrQ state 3 frames"]
     results["cheetah-run"]["DrQ PointPatch ST 3 frames"] = [run(40)]
     assert "cheetah-run: best temporal PointNet (DrQ PointNet late fusion) 50 >= CNN 210: not met" in goals(
         results, random
@@ -224,4 +248,4 @@ def test_the_reacher_goal_is_checked_for_the_cropped_clouds_too(tmp_path):
 
 def test_every_plotted_agent_has_a_colour():
     extra = {name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents}
-    assert {*PLANET100K_AGENTS, *extra} <= set(AGENT_COLORS)
+    assert {*PLANET100K_AGENTS, *extra, *PLANET100K_REFERENCE_AGENTS} <= set(AGENT_COLORS)
