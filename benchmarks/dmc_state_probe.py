@@ -16,6 +16,11 @@ position R^2 points at the frame stacking, a low position R^2 at the cloud itsel
 
 The held-out set is the last sixth of the episodes (whole episodes, so no frame of it is seen in training).
 
+``--model run/model.zip`` asks the same of a *trained* agent instead: a ridge regression (linear, fitted on
+the training clouds) from its critic encoder's frozen features to the state, beside the same encoder class
+freshly initialised (seed 0). A trained encoder that carries less of the state than a random one has lost
+it in training.
+
 Paper: https://arxiv.org/abs/2306.06799
 """
 
@@ -106,6 +111,39 @@ def probe(
     return (1 - residual / total).numpy()
 
 
+def linear_r2(features: th.Tensor, states: th.Tensor, test_start: int, ridge: float = 1e-3) -> np.ndarray:
+    """Held-out R^2 per state dimension of a ridge regression from ``features`` to the standardised state."""
+    x = th.cat([features, th.ones(len(features), 1)], dim=1).double()
+    mean, std = states[:test_start].mean(0), states[:test_start].std(0).clamp_min(1e-6)
+    y = ((states - mean) / std).double()
+    gram = x[:test_start].T @ x[:test_start] + ridge * th.eye(x.shape[1], dtype=x.dtype)
+    weights = th.linalg.solve(gram, x[:test_start].T @ y[:test_start])
+    residual = (x[test_start:] @ weights - y[test_start:]).square().mean(0)
+    return (1 - residual / y[test_start:].var(0, unbiased=False).clamp_min(1e-12)).float().numpy()
+
+
+def probe_model(path: str, clouds: th.Tensor, states: th.Tensor, test_start: int) -> dict[str, np.ndarray]:
+    """Linear R^2 of the state from a trained DrQ agent's critic features and from a fresh copy."""
+    from sb3_pointcloud.drq import DrQ
+
+    model = DrQ.load(path, device="cpu")
+    trained = model.policy.critic.features_extractor
+    th.manual_seed(0)
+    fresh = model.policy.features_extractor_class(
+        model.observation_space, **model.policy.features_extractor_kwargs
+    )
+    out = {}
+    for name, encoder in (("trained", trained), ("fresh", fresh)):
+        with th.no_grad():
+            features = th.cat([encoder(chunk) for chunk in clouds.split(256)])
+        out[name] = linear_r2(features, states, test_start)
+    return out
+
+
+def cells(r2: np.ndarray, groups: list[tuple[str, slice]]) -> str:
+    return "  ".join(f"{key} " + " ".join(f"{v:5.2f}" for v in r2[where]) for key, where in groups)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -116,22 +154,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--model", help="a trained agent's model.zip: probe its critic features (linear)")
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     domain, task = args.task.split("-", 1)
     start = time.perf_counter()
     clouds, states, groups, test_start, space = state_dataset(domain, task, args.samples)
+    what = "linear, frozen features" if args.model else f"{args.steps} steps at lr {args.lr:g}"
     print(
         f"{args.task}: {args.samples} random-policy stacked clouds {tuple(clouds.shape[1:])} "
         f"({time.perf_counter() - start:.0f} s), {len(clouds) - test_start} held out; "
-        f"{args.steps} steps at lr {args.lr:g}; held-out R^2 per state dimension:",
+        f"{what}; held-out R^2 per state dimension:",
         flush=True,
     )
+    if args.model:
+        for name, r2 in probe_model(args.model, clouds, states, test_start).items():
+            print(f"  {name:<14} {cells(r2, groups)}", flush=True)
+        return
     for name in args.encoders.split(","):
         start = time.perf_counter()
         r2 = probe(name, clouds, states, test_start, args.steps, args.lr, space)
-        cells = "  ".join(f"{key} " + " ".join(f"{v:5.2f}" for v in r2[where]) for key, where in groups)
-        print(f"  {name:<14} {cells}   ({time.perf_counter() - start:.0f} s)", flush=True)
+        print(f"  {name:<14} {cells(r2, groups)}   ({time.perf_counter() - start:.0f} s)", flush=True)
 
 
 if __name__ == "__main__":

@@ -34,10 +34,11 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     budgets |= {"ball_in_cup-catch": 25_000, "finger-spin": 50_000, "walker-walk": 50_000}
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
-    # three agents per task, the paper-code preset and bf16 late fusion on cartpole-swingup, PointPatch ST
+    # three agents per task, the paper-code preset, bf16 late fusion and one-hot at batch 128 on
+    # cartpole-swingup, PointPatch ST
     # and the bf16 CNN on cheetah-run, one-hot with the walls cropped on reacher-easy; DrQ on the state on
     # every task
-    assert len(EXP.agents) == 4 * 6 + 5 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    assert len(EXP.agents) == 4 * 6 + 6 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
@@ -48,7 +49,10 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
         assert settings["env_kwargs"].get("crop") == crop
         assert not cropped or task == "reacher-easy"
         # the same CPU sizes for heads, batch and K / M; the encoder by agent
-        assert (hp["batch_size"], hp["K"], hp["M"], hp["policy_kwargs"]["net_arch"]) == (32, 1, 1, [256, 256])
+        batch = 128 if "batch 128" in agent.label else 32
+        assert batch == 32 or task == "cartpole-swingup"
+        sizes = (hp["batch_size"], hp["K"], hp["M"], hp["policy_kwargs"]["net_arch"])
+        assert sizes == (batch, 1, 1, [256, 256])
         if "DrQ state" in agent.label:  # the reference: an MLP on the state, no encoder, no augmentation
             assert (hp["policy"], hp["augmentations"], settings["env_kwargs"]["obs_mode"]) == (
                 "MlpPolicy",
@@ -119,7 +123,7 @@ def test_tasks_and_agents_are_selected_by_name():
         "reacher-easy DrQ CNN RGB 3 frames",
     ]
     assert len(select_agents(EXP, "reacher-easy", None)) == 5  # + one-hot with the walls cropped, state
-    assert len(select_agents(EXP, "cartpole-swingup", None)) == 6  # + paper-code preset, bf16 late fusion
+    assert len(select_agents(EXP, "cartpole-swingup", None)) == 7  # + paper code, bf16 late fusion, batch 128
     with pytest.raises(ValueError, match="no task"):
         select_agents(EXP, "cheetah-walk", None)
 

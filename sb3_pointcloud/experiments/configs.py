@@ -383,9 +383,14 @@ PLANET100K_AGENTS = {
 #: CNN in bf16 (2.2x faster on a CPU with bf16 units; its learning against the fp32 CNN's is what it tests);
 #: on reacher-easy, one-hot PointNet with the arena walls cropped (``ARENA_CROPS``: under the paper's ground
 #: split the walls are 60% of the agent points, the arm 13%); on cartpole-swingup, late fusion in bf16 (its
-#: learning against the fp32 seeds decides whether ``"auto"`` may run it in bf16, as it runs PointNet)
+#: learning against the fp32 seeds decides whether ``"auto"`` may run it in bf16, as it runs PointNet) and
+#: one-hot PointNet at batch 128 (the CPU sizes' batch 32 measured against learning: DrQ on the state learns
+#: the task at batch 32, the point agents do not)
 PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]] = {
-    ("cartpole", "swingup"): {"DrQ PointNet late fusion bf16": ("pointcloud", "pointnet_late")},
+    ("cartpole", "swingup"): {
+        "DrQ PointNet late fusion bf16": ("pointcloud", "pointnet_late"),
+        "DrQ PointNet one-hot batch 128": ("pointcloud", "pointnet"),
+    },
     ("cheetah", "run"): {
         "DrQ PointPatch ST": ("pointcloud", "pointpatch_st"),
         "DrQ CNN RGB bf16": ("rgb", None),
@@ -400,6 +405,7 @@ PLANET100K_REFERENCE_AGENTS: dict[str, tuple[str, str | None]] = {"DrQ state": (
 PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
     "DrQ CNN RGB bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
     "DrQ PointNet late fusion bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
+    "DrQ PointNet one-hot batch 128": {"batch_size": 128},
 }
 #: Env kwargs of an extra agent beyond the task's
 PLANET100K_EXTRA_ENV_KWARGS: dict[str, dict[str, Any]] = {
@@ -483,7 +489,7 @@ def _planet100k_agents() -> list[AgentConfig]:
             agent.overrides = merge_overrides(agent.overrides, {**sizes, "buffer_size": budget})
             agent.timesteps = budget
             agents.append(agent)
-            if (domain, task) == PLANET100K_PRESET_TASK and encoder == "pointnet":
+            if (domain, task) == PLANET100K_PRESET_TASK and name == "DrQ PointNet one-hot":
                 preset = copy.deepcopy(agent)
                 preset.label = (
                     f"{task_label(domain, task)} {PLANET100K_PRESET_AGENT} {frames_label(DMC_FRAME_STACK)}"

@@ -132,6 +132,7 @@ AGENT_COLORS = {
     "DrQ PointNet one-hot walls cropped": "tab:cyan",
     "DrQ PointNet late fusion bf16": "tab:olive",
     "DrQ state": "tab:brown",
+    "DrQ PointNet one-hot batch 128": "tab:pink",
 }
 
 
