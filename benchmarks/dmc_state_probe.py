@@ -31,6 +31,7 @@ import time
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 
 from sb3_pointcloud.common.extractors import get_extractor_class
 from sb3_pointcloud.envs.dmc import make_dmc
@@ -55,18 +56,20 @@ def encoder_kwargs(name: str) -> dict:
 
 def state_dataset(
     domain: str, task: str, samples: int, seed: int = 0
-) -> tuple[th.Tensor, th.Tensor, list[tuple[str, slice]], int, object]:
+) -> tuple[th.Tensor, th.Tensor, list[tuple[str, slice]], int, spaces.Space]:
     """``samples`` stacked clouds of random-policy episodes, their last frame's state, the state's groups
     (dm_control observation key, its slice), the index where the held-out episodes begin, the cloud space."""
     env = make_dmc(domain, task, include_state=True)
-    spec = env.unwrapped._env.observation_spec()  # the flattened state's keys, in order
+    spec = env.unwrapped._env.observation_spec()  # type: ignore[attr-defined]  # the flattened state's keys, in order
     groups, start = [], 0
     for key, array in spec.items():
         size = int(np.prod(array.shape))
         groups.append((key, slice(start, start + size)))
         start += size
     env.action_space.seed(seed)
-    clouds, states, episode_starts = [], [], []
+    clouds: list[np.ndarray] = []
+    states: list[np.ndarray] = []
+    episode_starts: list[int] = []
     episode = 0
     while len(clouds) < samples:
         obs, _ = env.reset(seed=seed + episode)
@@ -78,15 +81,24 @@ def state_dataset(
             obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
             done = terminated or truncated
         episode += 1
-    space = env.observation_space["points"]
+    space = env.observation_space["points"]  # type: ignore[index]
     env.close()
-    # held out: the episodes that begin in the last sixth
-    test_start = next(s for s in episode_starts if s >= samples * 5 // 6) if episode > 1 else samples
+    # held out: the episodes that begin in the last sixth (or the last episode)
+    late = [start for start in episode_starts if start >= samples * 5 // 6]
+    test_start = late[0] if late else episode_starts[-1]
+    if test_start == 0:
+        raise ValueError(f"{samples} samples are one episode of {domain}-{task}: the probe holds one out")
     return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(states)), groups, test_start, space
 
 
 def probe(
-    name: str, clouds: th.Tensor, states: th.Tensor, test_start: int, steps: int, lr: float, space: object
+    name: str,
+    clouds: th.Tensor,
+    states: th.Tensor,
+    test_start: int,
+    steps: int,
+    lr: float,
+    space: spaces.Space,
 ) -> np.ndarray:
     """Held-out R^2 per state dimension of encoder ``name`` + head after ``steps`` supervised steps."""
     th.manual_seed(0)

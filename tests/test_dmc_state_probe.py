@@ -1,0 +1,59 @@
+"""``benchmarks/dmc_state_probe.py``: its linear R^2, its dataset of held-out episodes, and a tiny run of the
+supervised probe and of the trained-agent probe."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch as th
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import dmc_state_probe  # noqa: E402
+
+
+def test_linear_r2_is_one_for_a_linear_map_and_near_zero_for_noise():
+    generator = th.Generator().manual_seed(0)
+    states = th.randn(600, 3, generator=generator)
+    features = states @ th.randn(3, 8, generator=generator) + 2.0  # any affine map of the state
+    assert dmc_state_probe.linear_r2(features, states, 500) == pytest.approx([1, 1, 1], abs=1e-4)
+    noise = th.randn(600, 8, generator=generator)
+    assert (dmc_state_probe.linear_r2(noise, states, 500) < 0.1).all()
+
+
+def test_the_held_out_clouds_are_whole_episodes_labelled_with_the_last_frames_state():
+    # cartpole-swingup: 125 agent steps per episode, so 300 samples are episodes 0, 1 and part of 2
+    clouds, states, groups, test_start, space = dmc_state_probe.state_dataset("cartpole", "swingup", 300)
+    assert clouds.shape == (300, *space.shape) and states.shape == (300, 5)
+    assert [key for key, _ in groups] == ["position", "velocity"]
+    assert test_start == 250  # the only episode that begins in the last sixth
+
+
+def _run(*args: str) -> list[str]:
+    cmd = [sys.executable, "benchmarks/dmc_state_probe.py", "--task", "cartpole-swingup", *args]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, check=True)
+    return run.stdout.splitlines()
+
+
+def test_the_supervised_probe_prints_r2_per_state_group():
+    lines = _run("--samples", "300", "--steps", "3", "--encoders", "pointnet")
+    assert lines[0].startswith("cartpole-swingup: 300 random-policy stacked clouds"), lines
+    row = lines[1].split()
+    assert row[0] == "pointnet" and row[1] == "position" and row[5] == "velocity", lines
+
+
+def test_the_model_probe_compares_a_trained_agent_with_a_fresh_encoder(tmp_path):
+    from sb3_pointcloud.drq import DrQ
+    from sb3_pointcloud.envs.dmc import make_dmc
+
+    env = make_dmc("cartpole", "swingup")
+    model = DrQ("PointCloudPolicy", env, batch_size=4, learning_starts=4, buffer_size=100, K=1, M=1)
+    model.learn(6)
+    model.save(tmp_path / "model.zip")
+    lines = _run("--samples", "300", "--model", str(tmp_path / "model.zip"))
+    assert "linear, frozen features" in lines[0], lines
+    assert [line.split()[0] for line in lines[1:]] == ["trained", "fresh"], lines
