@@ -35,10 +35,10 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
     # three agents per task, the paper-code preset, bf16 late fusion and one-hot at batch 128 on
-    # cartpole-swingup, PointPatch ST
+    # cartpole-swingup, SAC (no augmentation) on ball_in_cup-catch, PointPatch ST
     # and the bf16 CNN on cheetah-run, one-hot with the walls cropped on reacher-easy; DrQ on the state on
     # every task
-    assert len(EXP.agents) == 4 * 6 + 6 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    assert len(EXP.agents) == 4 * 6 + 7 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
@@ -74,6 +74,9 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
             assert kwargs == {**TEMPORAL_ENCODER_KWARGS["pointpatch_st"], "features_dim": DMC_FEATURES_DIM}
         else:
             assert encoder == ("pointnet_late" if "late fusion" in agent.label else "pointnet")
+            unaugmented = agent.label.split(" ")[1] == "SAC"
+            assert (hp["augmentations"] is None) == unaugmented
+            assert not unaugmented or task == "ball_in_cup-catch"
             bf16 = "bf16" in agent.label
             assert hp["policy_kwargs"].get("mixed_precision") == ("bf16" if bf16 else None)
             assert not bf16 or (task, encoder) == ("cartpole-swingup", "pointnet_late")

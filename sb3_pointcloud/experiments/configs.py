@@ -385,7 +385,9 @@ PLANET100K_AGENTS = {
 #: split the walls are 60% of the agent points, the arm 13%); on cartpole-swingup, late fusion in bf16 (its
 #: learning against the fp32 seeds decides whether ``"auto"`` may run it in bf16, as it runs PointNet) and
 #: one-hot PointNet at batch 128 (the CPU sizes' batch 32 measured against learning: DrQ on the state learns
-#: the task at batch 32, the point agents do not)
+#: the task at batch 32, the point agents do not); on ball_in_cup-catch, one-hot PointNet without
+#: augmentation (the paper's "SAC"), since there the trained critic's features lose the cup's and the ball's
+#: x while a supervised PointNet reads them under the same shift (``benchmarks/dmc_state_probe.py``)
 PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]] = {
     ("cartpole", "swingup"): {
         "DrQ PointNet late fusion bf16": ("pointcloud", "pointnet_late"),
@@ -396,6 +398,7 @@ PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]
         "DrQ CNN RGB bf16": ("rgb", None),
     },
     ("reacher", "easy"): {"DrQ PointNet one-hot walls cropped": ("pointcloud", "pointnet")},
+    ("ball_in_cup", "catch"): {"SAC PointNet one-hot": ("pointcloud", "pointnet")},
 }
 #: On every task, a reference beside the agents: DrQ on dm_control's *state vector* (3 stacked, no
 #: augmentation, the same heads / batch / buffer / RL settings, an MLP instead of an encoder). Where it learns
@@ -406,6 +409,7 @@ PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
     "DrQ CNN RGB bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
     "DrQ PointNet late fusion bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
     "DrQ PointNet one-hot batch 128": {"batch_size": 128},
+    "SAC PointNet one-hot": augmentation_override(False),
 }
 #: Env kwargs of an extra agent beyond the task's
 PLANET100K_EXTRA_ENV_KWARGS: dict[str, dict[str, Any]] = {

@@ -133,6 +133,7 @@ AGENT_COLORS = {
     "DrQ PointNet late fusion bf16": "tab:olive",
     "DrQ state": "tab:brown",
     "DrQ PointNet one-hot batch 128": "tab:pink",
+    "SAC PointNet one-hot": "tab:gray",
 }
 
 
