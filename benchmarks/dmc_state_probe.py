@@ -14,6 +14,10 @@ observation groups (e.g. ball_in_cup: ``position`` = cup x, z, ball x, z; ``velo
 dimension. Positions need one frame, velocities the difference of two, so a low velocity R^2 beside a high
 position R^2 points at the frame stacking, a low position R^2 at the cloud itself (the points it holds).
 
+``--shift c`` (one half-width, or ``x,y,z``) trains on clouds shifted by DrQ's augmentation,
+:class:`~sb3_pointcloud.common.augmentations.RandomShift3D` (the text's 0.15, the paper code's
+``0.04,0,0.04``), and tests on unshifted ones, as the agent is evaluated.
+
 The held-out set is the last sixth of the episodes (whole episodes, so no frame of it is seen in training).
 
 ``--model run/model.zip`` asks the same of a *trained* agent instead: a ridge regression (linear, fitted on
@@ -33,6 +37,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from sb3_pointcloud.common.augmentations import RandomShift3D
 from sb3_pointcloud.common.extractors import get_extractor_class
 from sb3_pointcloud.envs.dmc import make_dmc
 from sb3_pointcloud.experiments.configs import (
@@ -99,8 +104,10 @@ def probe(
     steps: int,
     lr: float,
     space: spaces.Space,
+    shift: float | list[float] | None = None,
 ) -> np.ndarray:
-    """Held-out R^2 per state dimension of encoder ``name`` + head after ``steps`` supervised steps."""
+    """Held-out R^2 per state dimension of encoder ``name`` + head after ``steps`` supervised steps (on
+    clouds shifted by ``RandomShift3D(c=shift)`` where ``shift`` is given)."""
     th.manual_seed(0)
     mean, std = states[:test_start].mean(0), states[:test_start].std(0).clamp_min(1e-6)
     targets = (states - mean) / std
@@ -109,10 +116,11 @@ def probe(
         th.nn.Linear(DMC_FEATURES_DIM, 256), th.nn.ReLU(), th.nn.Linear(256, states.shape[1])
     )
     optimizer = th.optim.Adam([*encoder.parameters(), *head.parameters()], lr=lr)
+    augment = th.nn.Identity() if shift is None else RandomShift3D(space, c=shift)
     generator = th.Generator().manual_seed(0)
     for _ in range(steps):
         batch = th.randint(0, test_start, (32,), generator=generator)
-        loss = (head(encoder(clouds[batch])) - targets[batch]).square().mean()
+        loss = (head(encoder(augment(clouds[batch]))) - targets[batch]).square().mean()
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -166,13 +174,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--shift", help="train on shifted clouds: a half-width, or x,y,z (RandomShift3D)")
     parser.add_argument("--model", help="a trained agent's model.zip: probe its critic features (linear)")
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
+    widths = None if args.shift is None else [float(v) for v in args.shift.split(",")]
+    shift: float | list[float] | None = widths[0] if widths is not None and len(widths) == 1 else widths
     domain, task = args.task.split("-", 1)
     start = time.perf_counter()
     clouds, states, groups, test_start, space = state_dataset(domain, task, args.samples)
     what = "linear, frozen features" if args.model else f"{args.steps} steps at lr {args.lr:g}"
+    what += "" if shift is None or args.model else f", trained on clouds shifted by c={args.shift}"
     print(
         f"{args.task}: {args.samples} random-policy stacked clouds {tuple(clouds.shape[1:])} "
         f"({time.perf_counter() - start:.0f} s), {len(clouds) - test_start} held out; "
@@ -185,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     for name in args.encoders.split(","):
         start = time.perf_counter()
-        r2 = probe(name, clouds, states, test_start, args.steps, args.lr, space)
+        r2 = probe(name, clouds, states, test_start, args.steps, args.lr, space, shift)
         print(f"  {name:<14} {cells(r2, groups)}   ({time.perf_counter() - start:.0f} s)", flush=True)
 
 

@@ -40,8 +40,9 @@ def _run(*args: str) -> list[str]:
 
 
 def test_the_supervised_probe_prints_r2_per_state_group():
-    lines = _run("--samples", "300", "--steps", "3", "--encoders", "pointnet")
+    lines = _run("--samples", "300", "--steps", "3", "--encoders", "pointnet", "--shift", "0.04,0,0.04")
     assert lines[0].startswith("cartpole-swingup: 300 random-policy stacked clouds"), lines
+    assert "trained on clouds shifted by c=0.04,0,0.04" in lines[0], lines
     row = lines[1].split()
     assert row[0] == "pointnet" and row[1] == "position" and row[5] == "velocity", lines
 
