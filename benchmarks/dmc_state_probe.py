@@ -96,6 +96,18 @@ def state_dataset(
     return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(states)), groups, test_start, space
 
 
+def standardised(states: th.Tensor, test_start: int) -> th.Tensor:
+    """The states standardised per dimension by the training clouds' mean and std."""
+    mean, std = states[:test_start].mean(0), states[:test_start].std(0).clamp_min(1e-6)
+    return (states - mean) / std
+
+
+def held_out_r2(predicted: th.Tensor, targets: th.Tensor) -> np.ndarray:
+    """R^2 per dimension of ``predicted`` against the held-out ``targets``."""
+    residual = (predicted - targets).square().mean(0)
+    return (1 - residual / targets.var(0, unbiased=False).clamp_min(1e-12)).float().numpy()
+
+
 def probe(
     name: str,
     clouds: th.Tensor,
@@ -109,8 +121,7 @@ def probe(
     """Held-out R^2 per state dimension of encoder ``name`` + head after ``steps`` supervised steps (on
     clouds shifted by ``RandomShift3D(c=shift)`` where ``shift`` is given)."""
     th.manual_seed(0)
-    mean, std = states[:test_start].mean(0), states[:test_start].std(0).clamp_min(1e-6)
-    targets = (states - mean) / std
+    targets = standardised(states, test_start)
     encoder = get_extractor_class(name)(space, DMC_FEATURES_DIM, **encoder_kwargs(name))
     head = th.nn.Sequential(
         th.nn.Linear(DMC_FEATURES_DIM, 256), th.nn.ReLU(), th.nn.Linear(256, states.shape[1])
@@ -126,20 +137,16 @@ def probe(
         optimizer.step()
     with th.no_grad():
         predicted = th.cat([head(encoder(chunk)) for chunk in clouds[test_start:].split(256)])
-    residual = (predicted - targets[test_start:]).square().mean(0)
-    total = (targets[test_start:] - targets[test_start:].mean(0)).square().mean(0).clamp_min(1e-12)
-    return (1 - residual / total).numpy()
+    return held_out_r2(predicted, targets[test_start:])
 
 
 def linear_r2(features: th.Tensor, states: th.Tensor, test_start: int, ridge: float = 1e-3) -> np.ndarray:
     """Held-out R^2 per state dimension of a ridge regression from ``features`` to the standardised state."""
     x = th.cat([features, th.ones(len(features), 1)], dim=1).double()
-    mean, std = states[:test_start].mean(0), states[:test_start].std(0).clamp_min(1e-6)
-    y = ((states - mean) / std).double()
+    y = standardised(states, test_start).double()
     gram = x[:test_start].T @ x[:test_start] + ridge * th.eye(x.shape[1], dtype=x.dtype)
     weights = th.linalg.solve(gram, x[:test_start].T @ y[:test_start])
-    residual = (x[test_start:] @ weights - y[test_start:]).square().mean(0)
-    return (1 - residual / y[test_start:].var(0, unbiased=False).clamp_min(1e-12)).float().numpy()
+    return held_out_r2(x[test_start:] @ weights, y[test_start:])
 
 
 def probe_model(path: str, clouds: th.Tensor, states: th.Tensor, test_start: int) -> dict[str, np.ndarray]:

@@ -105,23 +105,22 @@ def _seeds(runs: list[dict[str, Any]]) -> str:
 
 #: The temporal encoders of the table, of which the best is held against the CNN on cheetah-run
 TEMPORAL_AGENTS = ("DrQ PointNet late fusion", "DrQ PointPatch ST")
-#: The CNN agents (image observations) the cheetah-run goal holds the best temporal encoder against
-CNN_AGENTS = tuple(
-    name
-    for agents in (PLANET100K_AGENTS, *PLANET100K_EXTRA_AGENTS.values())
-    for name, (obs_mode, _) in agents.items()
-    if obs_mode == "rgb"
-)
-#: The point-cloud agents, which the random-level goal is checked for
-POINT_AGENTS = (
-    *(
+
+
+def _agents_observing(obs_mode: str) -> tuple[str, ...]:
+    """The names of the three agents and the extra ones that observe ``obs_mode``."""
+    return tuple(
         name
         for agents in (PLANET100K_AGENTS, *PLANET100K_EXTRA_AGENTS.values())
-        for name, (obs_mode, _) in agents.items()
-        if obs_mode == "pointcloud"
-    ),
-    PLANET100K_PRESET_AGENT,
-)
+        for name, (mode, _) in agents.items()
+        if mode == obs_mode
+    )
+
+
+#: The CNN agents (image observations) the cheetah-run goal holds the best temporal encoder against
+CNN_AGENTS = _agents_observing("rgb")
+#: The point-cloud agents, which the random-level goal is checked for
+POINT_AGENTS = (*_agents_observing("pointcloud"), PLANET100K_PRESET_AGENT)
 #: A colour per agent of the figure
 AGENT_COLORS = {
     "DrQ PointNet one-hot": "tab:blue",
