@@ -153,6 +153,21 @@ def test_resume_skips_finished_and_redoes_partial(tmp_path, zoo_dir):
     assert os.stat(runs[0] / DONE).st_mtime_ns == marker_time and (runs[0] / "model.zip").exists()
 
 
+def test_first_seed_runs_only_the_later_seeds(tmp_path, zoo_dir):
+    """``--first-seed 1 --seeds 2``: seed 1 alone (seed 0 ran elsewhere); the summary counts both once both
+    folders hold a finished run."""
+    exp, out = fast_experiment(), tmp_path / "out"
+    assert [s.seed for s in plan_runs(exp, out, 3, zoo_dir=zoo_dir, first_seed=1)] == [1, 2]
+    with pytest.raises(ValueError, match="first_seed"):
+        run_experiment(exp, out, seeds=2, first_seed=2, zoo_dir=zoo_dir, log=lambda _: None)
+    status = run_experiment(exp, out, seeds=2, first_seed=1, jobs=1, zoo_dir=zoo_dir, log=lambda _: None)
+    assert status["ran"] == ["Fast SAC seed 1"] and not (run_dir(out, exp.agents[0], 0) / DONE).exists()
+    assert "| Fast SAC | 1 | 200 |" in (out / "summary.md").read_text()
+    status = run_experiment(exp, out, seeds=2, jobs=1, zoo_dir=zoo_dir, log=lambda _: None)
+    assert status["ran"] == ["Fast SAC seed 0"] and status["skipped"] == ["Fast SAC seed 1"]
+    assert "| Fast SAC | 2 | 200 |" in (out / "summary.md").read_text()
+
+
 def test_failed_run_leaves_no_marker_and_reuse(tmp_path, zoo_dir):
     bad = fast_agent("Broken", env_id="NoSuchEnv-v0")
     bad.fallback_hyperparams = {"policy": "MlpPolicy"}

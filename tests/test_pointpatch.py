@@ -9,13 +9,19 @@ import torch as th
 from envs import TINY, RandomCloudEnv, check_fresh_process_load
 from gymnasium import spaces
 
+from sb3_pointcloud.common.augmentations import make_augmentation
 from sb3_pointcloud.common.extractors import PointCloudDictExtractor
 from sb3_pointcloud.common.pointpatch import (
+    GROUPING_CACHE,
+    GroupingCache,
     PatchTokenizer,
     PointPatchExtractor,
     SpatioTemporalPointPatchExtractor,
     farthest_point_sampling,
     knn_patches,
+    patch_max,
+    run_transformer,
+    transformer,
 )
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
@@ -66,9 +72,9 @@ def test_knn_patches_match_brute_force_and_skip_invalid_points():
 
 
 def test_patch_max_gives_amax_values_and_gradients_with_and_without_autograd():
-    """The tokenizer pools with ``max`` under autograd and ``amax`` without, its last bias added after the
-    pool: the tokens and weight gradients of the plain mini-PointNet + ``amax``, even where a patch holds
-    copies of one point (ties)."""
+    """The tokenizer pools with its own ``amax`` autograd function (``patch_max``), its last bias added after
+    the pool: the tokens and weight gradients of the plain mini-PointNet + ``amax``, with and without
+    autograd, even where a patch holds copies of one point (ties)."""
     th.manual_seed(0)
     tokenizer = PatchTokenizer(6, num_patches=4, patch_size=8, mlp_dims=(8,), width=16).double()
     points = clouds(3, 12)
@@ -93,6 +99,77 @@ def test_patch_max_gives_amax_values_and_gradients_with_and_without_autograd():
     reference.square().sum().backward()
     for name, param in tokenizer.named_parameters():
         th.testing.assert_close(got[name], param.grad, msg=name)
+
+
+def test_patch_max_gradient_passes_gradcheck_and_splits_ties_like_amax():
+    x = th.randn(3, 4, 5, 6, dtype=th.float64, requires_grad=True)
+    assert th.autograd.gradcheck(patch_max, (x,))
+    tied = th.randn(2, 3, 5, 4, dtype=th.float64)
+    tied[:, :, 1] = tied[:, :, 0]  # every patch holds a copy of its first point
+    tied.requires_grad_()
+    grad = th.randn(2, 3, 4, dtype=th.float64)
+    (got,) = th.autograd.grad(patch_max(tied), tied, grad)
+    (expected,) = th.autograd.grad(tied.amax(dim=2), tied, grad)
+    th.testing.assert_close(got, expected, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("heads", [1, 4])
+def test_run_transformer_is_the_modules_own_forward_and_backward(heads):
+    th.manual_seed(0)
+    encoder = transformer(16, heads, 2).double()
+    tokens = th.randn(3, 7, 16, dtype=th.float64, requires_grad=True)
+    expected = encoder(tokens)
+    got = run_transformer(encoder, tokens)
+    th.testing.assert_close(got, expected)
+    grads = th.autograd.grad(got.square().sum(), [tokens, *encoder.parameters()])
+    reference = th.autograd.grad(expected.square().sum(), [tokens, *encoder.parameters()])
+    for a, b in zip(grads, reference, strict=True):
+        th.testing.assert_close(a, b)
+
+
+def test_rigid_augmentations_are_marked_and_others_not():
+    space = stacked_space(2)
+    assert make_augmentation("shift+rotate+color", space).rigid
+    for names in ("jitter", "dropout", "shift+jitter"):
+        assert not make_augmentation(names, space).rigid
+    assert not make_augmentation(th.nn.Identity(), space).rigid  # a module of the user's: not vouched for
+
+
+@pytest.mark.parametrize("cls", [PointPatchExtractor, SpatioTemporalPointPatchExtractor])
+def test_rigid_copies_are_grouped_once_as_their_source(cls):
+    """Noted copies under a shift + z-rotation get the source's grouping, repeated, computed on the source
+    rows alone; it is the copies' own grouping (FPS and kNN see only distances)."""
+    th.manual_seed(0)
+    space = stacked_space(2) if cls is SpatioTemporalPointPatchExtractor else spaces.Box(-1, 1, (40, 8))
+    ext = cls(space, **SMALL).double()
+    source = clouds(3, 40, 8)
+    source[..., 6:] = th.eye(2, dtype=th.float64).repeat_interleave(20, 0)
+    copies = make_augmentation("shift+rotate", space)(source.repeat(2, 1, 1))
+    cache, seen = GroupingCache(), []
+
+    def group(points: th.Tensor) -> tuple[th.Tensor, ...]:
+        seen.append(points)
+        return ext.tokenizer.group(points) if cls is PointPatchExtractor else ext.group(points)
+
+    params = ext.grouping_params(copies)
+    own = group(copies)
+    seen.clear()
+    cache.note_copies(copies, source, 2)
+    shared = cache.get(copies, params, group)
+    assert len(seen) == 1 and seen[0] is source
+    for a, b in zip(shared, own, strict=True):
+        assert th.equal(a, b)
+    assert cache.get(copies[:3], params, group)[0].shape[0] == 3 and len(seen) == 1  # the actor's slice
+
+
+def test_drq_notes_its_rigid_copies_only():
+    env = RandomCloudEnv(n_points=24)
+    shifted = DrQ("PointCloudPolicy", env, **TINY, augmentations="shift", K=2, M=2)
+    obs = th.rand(4, *env.observation_space.shape)
+    copies = shifted.augment_copies(obs, 2)
+    assert GROUPING_CACHE._source_of(copies) == (obs, 2)
+    jittered = DrQ("PointCloudPolicy", env, **TINY, augmentations="jitter", K=2, M=2)
+    assert GROUPING_CACHE._source_of(jittered.augment_copies(obs, 2)) is None
 
 
 @pytest.mark.parametrize("cls", [PointPatchExtractor, SpatioTemporalPointPatchExtractor])

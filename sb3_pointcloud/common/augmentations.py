@@ -37,6 +37,11 @@ class BaseAugmentation(nn.Module):
     Paper: https://arxiv.org/abs/2306.06799
     """
 
+    #: Whether it moves each sample's xyz by one rigid motion (or not at all), point by point: distances
+    #: between a sample's points, their order and their copies are kept, so a grouping by distance
+    #: (farthest-point sampling, kNN) of an augmented copy is the un-augmented sample's
+    rigid: bool = False
+
     def __init__(
         self,
         observation_space: spaces.Space | None = None,
@@ -114,6 +119,8 @@ class RandomShift3D(PointCloudAugmentation):
         (the paper's released DMC configs: ``[0.04, 0, 0.04]``, x and height only).
     """
 
+    rigid = True
+
     def __init__(
         self, observation_space: spaces.Space | None = None, c: float | Sequence[float] = 0.15, **kwargs: Any
     ):
@@ -142,6 +149,8 @@ class RandomZRotation(PointCloudAugmentation):
 
     :param c: largest rotation angle in radians.
     """
+
+    rigid = True
 
     def __init__(self, observation_space: spaces.Space | None = None, c: float = 0.15, **kwargs: Any):
         super().__init__(observation_space, **kwargs)
@@ -186,6 +195,8 @@ class ColorJitter(PointCloudAugmentation):
     :param saturation: factor drawn from ``[max(0, 1 - s), 1 + s]`` (blend with the point's grey).
     :param hue: hue shift drawn from ``[-h, h]`` (fraction of the colour wheel, ``h <= 0.5``).
     """
+
+    rigid = True
 
     def __init__(
         self,
@@ -322,6 +333,11 @@ class Augmentation(nn.Module):
 
     def __len__(self) -> int:
         return len(self.augmentations)
+
+    @property
+    def rigid(self) -> bool:
+        """Whether every augmentation is rigid (:attr:`BaseAugmentation.rigid`; other modules are not)."""
+        return all(getattr(aug, "rigid", False) for aug in self.augmentations)
 
 
 AUGMENTATIONS: dict[str, Callable[..., BaseAugmentation]] = {

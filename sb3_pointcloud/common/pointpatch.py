@@ -25,7 +25,7 @@ the shift augmentation reaches them through the centres (the patch-local coordin
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import torch as th
 from gymnasium import spaces
@@ -95,6 +95,32 @@ def knn_patches(xyz: th.Tensor, centres: th.Tensor, k: int, valid: th.Tensor | N
     return th.where(th.isinf(nearest), index[..., :1], index)
 
 
+class _PatchMax(th.autograd.Function):
+    """``amax`` over dim 2 with a leaner backward: the gradient goes to the winners, shared evenly among
+    ties (as ``amax``'s, which are copies of one point here). On CPU this is ~3x faster than ``max``
+    (whose indices cost ~20x ``amax``) and than ``amax``'s own autograd (both ~8 ms forward + backward
+    on ``(128, 16, 16, 64)``, this ~2.7 ms): the winner mask is written as floats directly."""
+
+    @staticmethod
+    def forward(ctx: th.autograd.function.FunctionCtx, features: th.Tensor) -> th.Tensor:
+        values = features.amax(dim=2)
+        ctx.save_for_backward(features, values)
+        return values
+
+    @staticmethod
+    def backward(ctx: th.autograd.function.FunctionCtx, grad: th.Tensor) -> th.Tensor:
+        features, values = ctx.saved_tensors  # type: ignore[attr-defined]
+        winners = th.eq(features, values.unsqueeze(2), out=th.empty_like(features))
+        return winners.mul_((grad / winners.sum(dim=2)).unsqueeze(2))
+
+
+def patch_max(features: th.Tensor) -> th.Tensor:
+    """Max over the points of each patch, ``(B, m, k, C) -> (B, m, C)``."""
+    if not th.is_grad_enabled() or not features.requires_grad:
+        return features.amax(dim=2)
+    return _PatchMax.apply(features)
+
+
 class PatchTokenizer(nn.Module):
     """A cloud ``(B, N, C)`` to ``m`` patch tokens ``(B, m, width)`` and their centres ``(B, m, 3)``:
     farthest-point centres, kNN patches in centre-relative coordinates (other channels as they are), a
@@ -140,12 +166,10 @@ class PatchTokenizer(nn.Module):
         # addmm first copies the bias into all B x m x k output rows, and its gradient sums over them
         last = self.point_mlp[-1]
         assert isinstance(last, nn.Linear)  # mlp_ln ends with its Linear (no activation)
-        features = F.linear(self.point_mlp[:-1](local), last.weight)  # (B, m, k, width)
-        # max over the patch. With autograd, ``max`` (one index per patch and channel to backpropagate
-        # through) beats ``amax``, whose backward builds an equality mask over every point; without,
-        # ``amax`` is ~20x faster than ``max`` (which computes the indices). Ties are copies of one point:
-        # the weight gradients are equal either way.
-        tokens = features.max(dim=2).values if th.is_grad_enabled() else features.amax(dim=2)
+        # on rows (B * m * k, C): the MLP's Linear / LayerNorm run ~30% faster on 2D than on 4D inputs
+        features = F.linear(self.point_mlp[:-1](local.reshape(-1, local.shape[-1])), last.weight)
+        features = features.view(*local.shape[:-1], -1)  # (B, m, k, width)
+        tokens = patch_max(features)
         tokens = tokens + last.bias.to(tokens.dtype)
         return tokens + self.centre_embedding(centres), centres
 
@@ -156,15 +180,40 @@ class GroupingCache:
     first rows of the augmented observations again for the actor. A hit needs the same tensor object, or a
     leading slice of it (same storage and strides), whose xyz equal the stored copy (``torch.equal``).
 
+    :meth:`note_copies` goes further: DrQ's ``K`` (or ``M``) augmented copies of a batch under a *rigid*
+    augmentation (a shift or z-rotation per sample, colour jitter) have the distances, point order and
+    copies of the batch itself, so their grouping by distance is the batch's, repeated: it is computed on
+    the ``B`` source rows once instead of on the ``K * B`` copies.
+
     :param size: tensors remembered.
     """
 
-    def __init__(self, size: int = 4):
+    def __init__(self, size: int = 6):
         self.size = size
         self._entries: list[tuple[weakref.ref, tuple, th.Tensor, tuple[th.Tensor, ...]]] = []
+        self._copies: list[tuple[weakref.ref, weakref.ref, int]] = []
 
-    def get(self, points: th.Tensor, params: tuple, compute: Callable[[], tuple[th.Tensor, ...]]) -> tuple:
-        """The grouping of ``(B, ...)`` ``points`` under ``params``: cached, or ``compute()``'s (stored)."""
+    def note_copies(self, copies: th.Tensor, source: th.Tensor, n: int) -> None:
+        """Declare ``copies`` (``(n * B, ...)``) ``n`` rigidly augmented copies of ``source`` (``(B, ...)``),
+        stacked along the batch axis: their groupings are then ``source``'s, repeated. The caller vouches
+        for the rigidity (DrQ asks its augmentation's ``rigid``)."""
+        if copies is source or copies.shape[0] != n * source.shape[0]:
+            return
+        self._copies = [c for c in self._copies if c[0]() is not None and c[1]() is not None][-self.size :]
+        self._copies.append((weakref.ref(copies), weakref.ref(source), n))
+
+    def _source_of(self, points: th.Tensor) -> tuple[th.Tensor, int] | None:
+        for copies_ref, source_ref, n in self._copies:
+            copies, source = copies_ref(), source_ref()
+            if copies is points and source is not None:
+                return source, n
+        return None
+
+    def get(
+        self, points: th.Tensor, params: tuple, compute: Callable[[th.Tensor], tuple[th.Tensor, ...]]
+    ) -> tuple:
+        """The grouping of ``(B, ...)`` ``points`` under ``params``: cached, or ``compute(points)``'s
+        (stored); for noted copies, their source's grouping repeated."""
         self._entries = [e for e in self._entries if e[0]() is not None]
         rows = points.shape[0]
         for ref, key, xyz, value in self._entries:
@@ -179,10 +228,28 @@ class GroupingCache:
             )
             if same and th.equal(xyz[:rows], points[..., :3]):
                 return tuple(v[:rows] for v in value)
-        value = compute()
+        noted = self._source_of(points)
+        if noted is not None:
+            source, n = noted
+            value = tuple(v.repeat(n, *[1] * (v.dim() - 1)) for v in self.get(source, params, compute))
+        else:
+            value = compute(points)
         entry = (weakref.ref(points), params, points[..., :3].detach().clone(), value)
         self._entries = [entry, *self._entries][: self.size]
         return value
+
+
+def note_rigid_copies(
+    copies: th.Tensor | Mapping[str, th.Tensor], source: th.Tensor | Mapping[str, th.Tensor], n: int
+) -> None:
+    """:meth:`GroupingCache.note_copies` for :data:`GROUPING_CACHE`, also for Dict observations (each
+    tensor entry with its source entry)."""
+    if isinstance(copies, Mapping) and isinstance(source, Mapping):
+        for key, value in copies.items():
+            if isinstance(value, th.Tensor) and isinstance(source.get(key), th.Tensor):
+                GROUPING_CACHE.note_copies(value, source[key], n)
+    elif isinstance(copies, th.Tensor) and isinstance(source, th.Tensor):
+        GROUPING_CACHE.note_copies(copies, source, n)
 
 
 #: Shared by every point-patch extractor of the process.
@@ -201,6 +268,28 @@ def transformer(width: int, heads: int, layers: int) -> nn.TransformerEncoder:
         norm_first=True,
     )
     return nn.TransformerEncoder(layer, layers, norm=nn.LayerNorm(width), enable_nested_tensor=False)
+
+
+def run_transformer(encoder: nn.TransformerEncoder, tokens: th.Tensor) -> th.Tensor:
+    """``encoder(tokens)`` for :func:`transformer`'s pre-LN encoder, written out with its own parameters:
+    the same function (tested against ``encoder(tokens)``) with less of ``nn.MultiheadAttention``'s
+    dispatch around PyTorch's fused attention; on CPU ~15% faster forward and backward at the CPU sizes.
+
+    :param encoder: built by :func:`transformer`.
+    :param tokens: ``(B, T, width)``.
+    """
+    x = tokens
+    b, t, width = x.shape
+    for layer in encoder.layers:
+        attention = layer.self_attn
+        h = layer.norm1(x)
+        qkv = F.linear(h, attention.in_proj_weight, attention.in_proj_bias)
+        q, k, v = qkv.view(b, t, 3, attention.num_heads, -1).permute(2, 0, 3, 1, 4)  # (B, heads, T, d)
+        heads = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(b, t, width)
+        x = x + attention.out_proj(heads)
+        x = x + layer.linear2(F.gelu(layer.linear1(layer.norm2(x))))
+    assert encoder.norm is not None
+    return encoder.norm(x)
 
 
 class _PointPatchBase(BaseFeaturesExtractor):
@@ -267,10 +356,10 @@ class PointPatchExtractor(_PointPatchBase):
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__, any_num_points=True)
         params = self.grouping_params(observations)
-        grouping = GROUPING_CACHE.get(observations, params, lambda: self.tokenizer.group(observations))
+        grouping = GROUPING_CACHE.get(observations, params, self.tokenizer.group)
         with autocast(self.mixed_precision, observations.device):
             tokens, _ = self.tokenizer(observations, grouping)
-            return self.pool(self.transformer(tokens))
+            return self.pool(run_transformer(self.transformer, tokens))
 
 
 class SpatioTemporalPointPatchExtractor(_PointPatchBase):
@@ -315,21 +404,26 @@ class SpatioTemporalPointPatchExtractor(_PointPatchBase):
         nn.init.normal_(self.time_embedding, std=0.02)
         self.transformer = transformer(width, heads, layers)
 
+    def frames(self, observations: th.Tensor) -> th.Tensor:
+        """The ``(B * k, N, C)`` frames of stacked ``(B, k * N, C + k)`` observations (ids dropped)."""
+        frames = split_frames(observations, self.layout)  # (B, k, N, C)
+        return frames.reshape(-1, *frames.shape[2:])
+
+    def group(self, observations: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Per sample, ``(B, k, m)`` centre and ``(B, k, m, p)`` patch indices of every frame."""
+        b, k = observations.shape[0], self.layout.frame_stack
+        centre_index, patch_index = self.tokenizer.group(self.frames(observations))
+        return centre_index.reshape(b, k, -1), patch_index.reshape(b, k, *patch_index.shape[1:])
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__)
-        frames = split_frames(observations, self.layout)  # (B, k, N, C)
-        b, k, n, c = frames.shape
-        frames = frames.reshape(b * k, n, c)
-
-        def group() -> tuple[th.Tensor, ...]:  # per sample: (B, k, m) and (B, k, m, p)
-            centre_index, patch_index = self.tokenizer.group(frames)
-            return centre_index.reshape(b, k, -1), patch_index.reshape(b, k, *patch_index.shape[1:])
-
+        frames = self.frames(observations)  # (B * k, N, C)
+        b, k = observations.shape[0], self.layout.frame_stack
         centre_index, patch_index = GROUPING_CACHE.get(
-            observations, self.grouping_params(observations), group
+            observations, self.grouping_params(observations), self.group
         )
         grouping = (centre_index.reshape(b * k, -1), patch_index.reshape(b * k, *patch_index.shape[2:]))
         with autocast(self.mixed_precision, observations.device):
             tokens, _ = self.tokenizer(frames, grouping)  # (B * k, m, width)
             tokens = tokens.reshape(b, k, -1, tokens.shape[-1]) + self.time_embedding
-            return self.pool(self.transformer(tokens.reshape(b, -1, tokens.shape[-1])))
+            return self.pool(run_transformer(self.transformer, tokens.reshape(b, -1, tokens.shape[-1])))

@@ -33,6 +33,7 @@ from torch.nn import functional as F
 from sb3_pointcloud.common.augmentations import Augmentation, make_augmentation
 from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
 from sb3_pointcloud.common.checks import as_whole_number, check_finite_observation
+from sb3_pointcloud.common.pointpatch import note_rigid_copies
 from sb3_pointcloud.common.policies import PointCloudActor
 from sb3_pointcloud.common.preprocessing import is_point_cloud_space
 from sb3_pointcloud.drq.policies import DrQCnnPolicy, DrQMlpPolicy, DrQMultiInputPolicy, DrQPolicy
@@ -211,8 +212,12 @@ class DrQ(SAC):
         return self.M if len(self.augment) > 0 else 1
 
     def augment_copies(self, obs: PyTorchObs, n: int) -> PyTorchObs:
-        """``n`` independently augmented copies of a batch, concatenated along the batch axis."""
-        return self.augment(repeat_obs(obs, n))
+        """``n`` independently augmented copies of a batch, concatenated along the batch axis; under a rigid
+        augmentation, noted as copies of ``obs`` (point-patch encoders then group ``obs`` once)."""
+        copies = self.augment(repeat_obs(obs, n))
+        if self.augment.rigid:
+            note_rigid_copies(copies, obs, n)
+        return copies
 
     def target_q_values(
         self,

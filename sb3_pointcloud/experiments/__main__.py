@@ -73,6 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("name", help="experiment name, or 'list'")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default: the experiment's)")
     parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="run only seeds FIRST_SEED .. SEEDS - 1 (e.g. --seeds 2 --first-seed 1: seed 1 alone, seed 0 "
+        "ran elsewhere); the summary covers every finished seed below --seeds",
+    )
+    parser.add_argument(
         "--timesteps", type=int, default=None, help="steps per run (default: the experiment's)"
     )
     parser.add_argument("--jobs", type=int, default=None, help="parallel runs (default: min(2, cpu count))")
@@ -210,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
                 device=args.device,
                 launcher=launcher,
                 summary_agents=all_agents,
+                first_seed=args.first_seed,
             )
         except refusals as error:
             print(f"error: {error}", file=sys.stderr)

@@ -355,8 +355,10 @@ def plan_runs(
     zoo_dir: str | os.PathLike = DEFAULT_ZOO_DIR,
     threads: int = 1,
     device: str = "cpu",
+    first_seed: int = 0,
 ) -> list[RunSpec]:
-    """Every agent x seed of ``exp`` as a :class:`RunSpec`, seed-major (all agents' seed 0 first)."""
+    """Every agent x seed (``first_seed .. seeds - 1``) of ``exp`` as a :class:`RunSpec`, seed-major (all
+    agents' first seed first)."""
     return [
         RunSpec(
             agent=agent,
@@ -371,7 +373,7 @@ def plan_runs(
             threads=threads,
             device=device,
         )
-        for seed in range(seeds)
+        for seed in range(first_seed, seeds)
         for agent in exp.agents
     ]
 
@@ -388,6 +390,7 @@ def run_experiment(
     log: Callable[[str], None] = print,
     launcher: Launcher | None = None,
     summary_agents: Sequence[AgentConfig] | None = None,
+    first_seed: int = 0,
 ) -> dict[str, Any]:
     """Run (or resume) every agent x seed of ``exp`` and write the learning curves and summary.
 
@@ -408,6 +411,8 @@ def run_experiment(
     :param summary_agents: the experiment's whole agent list when ``exp`` holds a subset of it (``--agents``):
         the summary then also covers the other agents with finished runs in ``out`` (see
         :func:`with_finished_agents`), so a grid run in parts keeps one summary.
+    :param first_seed: run only seeds ``first_seed .. seeds - 1`` (the lower ones ran elsewhere, or are to
+        run elsewhere); the summary still covers every finished seed below ``seeds``.
     :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "summary": ...}``.
     """
     out = Path(out)
@@ -415,7 +420,9 @@ def run_experiment(
     seeds = exp.seeds if seeds is None else seeds
     launcher = ProcessLauncher(jobs) if launcher is None else launcher
     threads = launcher.threads_per_run()
-    specs = plan_runs(exp, out, seeds, timesteps, zoo_dir, threads, device)
+    if not 0 <= first_seed < seeds:
+        raise ValueError(f"first_seed must be in [0, seeds = {seeds}), got {first_seed}")
+    specs = plan_runs(exp, out, seeds, timesteps, zoo_dir, threads, device, first_seed)
     status: dict[str, list[str]] = {"ran": [], "skipped": [], "reused": [], "failed": []}
     todo = []
     for spec in specs:
