@@ -54,10 +54,17 @@ def build(label: str, device: str, precision: str = "auto") -> Any:
 
 
 def one_update(model: Any) -> float:
+    """Wall seconds of one DrQ update (:func:`timed_update` also gives its CPU seconds)."""
+    return timed_update(model)[0]
+
+
+def timed_update(model: Any) -> tuple[float, float]:
+    """Wall and CPU (this thread's) seconds of one DrQ update: on a machine shared with other jobs the CPU
+    time is what the update costs, the wall time also holds the time the scheduler gave the others."""
     model._n_updates = 0  # an even step: critic, actor and targets
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     model.train(gradient_steps=1, batch_size=model.batch_size)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.thread_time() - cpu_start
 
 
 def profile_point_patch(model: Any, steps: int) -> None:
@@ -112,20 +119,26 @@ def main(argv: list[str] | None = None) -> None:
     frames = f"{args.frames} frame" + ("s" if args.frames > 1 else "")
     labels = [f"DrQ {encoder} {frames}" for encoder in ENCODERS]
     models = [build(label, args.device, chosen) for label in labels]
-    times: list[list[float]] = [[] for _ in models]
+    times: list[list[tuple[float, float]]] = [[] for _ in models]
     for i in range(args.warmup + args.steps):
         for model, model_times in zip(models, times, strict=True):
-            seconds = one_update(model)
+            seconds = timed_update(model)
             if i >= args.warmup:
                 model_times.append(seconds)
-    medians = [statistics.median(t) for t in times]
+    wall = [statistics.median(w for w, _ in t) for t in times]
+    cpu = [statistics.median(c for _, c in t) for t in times]
     print(
         f"MovingReacher3D, {frames}, {args.threads} thread(s), "
-        f"{'mixed_precision=auto' if chosen == 'auto' else chosen}, median of {args.steps} DrQ updates:",
+        f"{'mixed_precision=auto' if chosen == 'auto' else chosen}, median of {args.steps} DrQ updates "
+        "(wall; CPU time of the thread):",
         flush=True,
     )
-    for label, seconds in zip(labels, medians, strict=True):
-        print(f"  {label:<36}{1e3 * seconds:8.1f} ms  {seconds / medians[0]:5.2f}x one-hot", flush=True)
+    for label, w, c in zip(labels, wall, cpu, strict=True):
+        print(
+            f"  {label:<36}{1e3 * w:8.1f} ms  {w / wall[0]:5.2f}x one-hot   "
+            f"CPU {1e3 * c:6.1f} ms  {c / cpu[0]:5.2f}x",
+            flush=True,
+        )
     profile_point_patch(models[-1], args.steps)
 
 
