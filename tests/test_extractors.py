@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch as th
@@ -48,15 +50,19 @@ def test_cnn_shapes():
 
 
 def test_the_cnn_runs_channels_last_on_cpu_with_the_numbers_and_gradients_of_the_plain_convs():
+    """The channels-last path against the module chain in float64 (exact to fp32 rounding). Not against the
+    chain in fp32: on an AVX2 EPYC, oneDNN's NCHW fp32 weight gradient of the first conv is 0.35% off the
+    float64 one (max 0.013 of 3.8; with oneDNN disabled, or channels-last, 1e-5)."""
     th.manual_seed(0)
     ext = DrQCNNExtractor(spaces.Box(0, 255, (9, 84, 84), np.uint8), features_dim=50)
     images = th.rand(3, 9, 84, 84)
     fast = ext(images)
-    (fast_grads,) = [th.autograd.grad(fast.square().sum(), ext.convs[0].weight)]
-    plain = ext.head(ext.convs(images))  # the module chain, NCHW
-    (plain_grads,) = [th.autograd.grad(plain.square().sum(), ext.convs[0].weight)]
-    th.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-5)
-    th.testing.assert_close(fast_grads, plain_grads, rtol=1e-4, atol=1e-5)
+    (fast_grads,) = th.autograd.grad(fast.square().sum(), ext.convs[0].weight)
+    exact_ext = copy.deepcopy(ext).double()
+    exact = exact_ext.head(exact_ext.convs(images.double()))  # the module chain, NCHW, float64
+    (exact_grads,) = th.autograd.grad(exact.square().sum(), exact_ext.convs[0].weight)
+    th.testing.assert_close(fast.double(), exact, rtol=1e-5, atol=1e-5)
+    th.testing.assert_close(fast_grads.double(), exact_grads, rtol=1e-4, atol=1e-4)
     assert ext.convs[0].weight.is_contiguous()  # the parameters keep their layout
 
 
