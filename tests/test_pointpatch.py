@@ -19,6 +19,7 @@ from sb3_pointcloud.common.pointpatch import (
     SpatioTemporalPointPatchExtractor,
     farthest_point_sampling,
     knn_patches,
+    narrow_input_linear,
     patch_max,
     run_transformer,
     transformer,
@@ -111,6 +112,22 @@ def test_patch_max_gradient_passes_gradcheck_and_splits_ties_like_amax():
     (got,) = th.autograd.grad(patch_max(tied), tied, grad)
     (expected,) = th.autograd.grad(tied.amax(dim=2), tied, grad)
     th.testing.assert_close(got, expected, rtol=0, atol=0)
+
+
+def test_narrow_input_linear_has_the_layers_output_and_weight_gradients():
+    th.manual_seed(0)
+    layer = th.nn.Linear(6, 8).double()
+    x = th.randn(5, 7, 6, dtype=th.float64)
+    got = narrow_input_linear(x, layer)
+    expected = layer(x)
+    th.testing.assert_close(got, expected)
+    grad = th.randn_like(expected)
+    grads = th.autograd.grad(got, [layer.weight, layer.bias], grad)
+    for a, b in zip(grads, th.autograd.grad(expected, [layer.weight, layer.bias], grad), strict=True):
+        th.testing.assert_close(a, b)
+    with th.autocast("cpu", dtype=th.bfloat16):
+        low = narrow_input_linear(x.float(), layer.float())
+        assert low.dtype == layer.float()(x.float()).dtype == th.bfloat16
 
 
 @pytest.mark.parametrize("heads", [1, 4])

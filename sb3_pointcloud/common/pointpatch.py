@@ -114,6 +114,46 @@ class _PatchMax(th.autograd.Function):
         return winners.mul_((grad / winners.sum(dim=2)).unsqueeze(2))
 
 
+class _NarrowInputLinear(th.autograd.Function):
+    """``F.linear`` whose weight gradient is computed as ``(x^T g)^T`` instead of autograd's ``g^T x``: the
+    same numbers, ~5x faster on CPU when ``x`` has few columns over many rows (MKL's ``g^T x`` with a
+    6-column result on 32768 rows takes 2.6 ms, ``x^T g`` 0.5 ms). No gradient for ``x`` (the patch
+    coordinates)."""
+
+    @staticmethod
+    def forward(
+        ctx: th.autograd.function.FunctionCtx, x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None
+    ) -> th.Tensor:
+        ctx.save_for_backward(x)
+        ctx.has_bias = bias is not None  # type: ignore[attr-defined]
+        return F.linear(x, weight, bias)
+
+    @staticmethod
+    def backward(
+        ctx: th.autograd.function.FunctionCtx, grad: th.Tensor
+    ) -> tuple[None, th.Tensor, th.Tensor | None]:
+        (x,) = ctx.saved_tensors  # type: ignore[attr-defined]
+        rows_x, rows_grad = x.reshape(-1, x.shape[-1]), grad.reshape(-1, grad.shape[-1])
+        weight_grad = (rows_x.t().to(grad.dtype) @ rows_grad).t()
+        bias_grad = rows_grad.sum(dim=0) if ctx.has_bias else None  # type: ignore[attr-defined]
+        return None, weight_grad, bias_grad
+
+
+def narrow_input_linear(x: th.Tensor, layer: nn.Module) -> th.Tensor:
+    """``layer(x)`` (an ``nn.Linear``) for an input without gradient and with few channels (see
+    :class:`_NarrowInputLinear`)."""
+    assert isinstance(layer, nn.Linear)
+    if not th.is_grad_enabled() or x.requires_grad:
+        return layer(x)
+    weight: th.Tensor = layer.weight
+    bias: th.Tensor | None = layer.bias
+    if th.is_autocast_enabled(x.device.type):  # autocast does not reach into a Function: cast as it would
+        dtype = th.get_autocast_dtype(x.device.type)
+        x, weight = x.to(dtype), weight.to(dtype)
+        bias = None if bias is None else bias.to(dtype)
+    return _NarrowInputLinear.apply(x, weight, bias)
+
+
 def patch_max(features: th.Tensor) -> th.Tensor:
     """Max over the points of each patch, ``(B, m, k, C) -> (B, m, C)``."""
     if not th.is_grad_enabled() or not features.requires_grad:
@@ -158,20 +198,26 @@ class PatchTokenizer(nn.Module):
         """Tokens ``(B, m, width)`` and centres ``(B, m, 3)``; ``grouping``: :meth:`group`'s result for these
         points, if already known."""
         centre_index, patch_index = grouping if grouping is not None else self.group(points)
-        b = points.shape[0]
+        b, n, c = points.shape
         centres = points[th.arange(b, device=points.device)[:, None], centre_index, :3]  # (B, m, 3)
-        patches = points[th.arange(b, device=points.device)[:, None, None], patch_index]  # (B, m, k, C)
-        local = th.cat([patches[..., :3] - centres[:, :, None], patches[..., 3:]], dim=-1)
+        # the patches as rows of the flat points (index_select: 2.5x faster than advanced indexing + cat on
+        # CPU), then in place (a fresh copy, no gradient) in centre-relative coordinates: (B, m, k, C)
+        offsets = (th.arange(b, device=points.device) * n).view(b, 1, 1)
+        local = points.reshape(b * n, c).index_select(0, (patch_index + offsets).reshape(-1))
+        local = local.view(*patch_index.shape, c)
+        local[..., :3] -= centres[:, :, None]
         # the last layer's bias is added after the max (max_k(h_k W^T) + b, the same numbers): on CPU an
         # addmm first copies the bias into all B x m x k output rows, and its gradient sums over them
         last = self.point_mlp[-1]
         assert isinstance(last, nn.Linear)  # mlp_ln ends with its Linear (no activation)
         # on rows (B * m * k, C): the MLP's Linear / LayerNorm run ~30% faster on 2D than on 4D inputs
-        features = F.linear(self.point_mlp[:-1](local.reshape(-1, local.shape[-1])), last.weight)
+        hidden = narrow_input_linear(local.reshape(-1, local.shape[-1]), self.point_mlp[0])
+        features = F.linear(self.point_mlp[1:-1](hidden), last.weight)
         features = features.view(*local.shape[:-1], -1)  # (B, m, k, width)
         tokens = patch_max(features)
         tokens = tokens + last.bias.to(tokens.dtype)
-        return tokens + self.centre_embedding(centres), centres
+        embedding = self.centre_embedding[1:](narrow_input_linear(centres, self.centre_embedding[0]))
+        return tokens + embedding, centres
 
 
 class GroupingCache:
