@@ -6,9 +6,9 @@ The agents of the ``temporal`` experiment (MovingReacher3D, the Reacher3D CPU si
 256 x 256 heads, PointNet ``[32, 64, 128]`` -> 128) with ``--frames`` frames act ``learning_starts`` random
 steps in the real env to fill their replay buffer; then their ``train(gradient_steps=1)`` calls are timed in
 turn (interleaved, so that a load that changes during the run slows them alike), median of ``--steps``.
-It prints each agent's update in ms and its ratio to one-hot PointNet's (issue 25's goal for
-``pointpatch_st``: <= 2x), then a profile of the point-patch update: the share of farthest-point sampling
-and kNN grouping, and of the other parts.
+It prints each agent's update in ms (wall, and CPU time of the thread: the cost on a shared machine) and
+its ratio to one-hot PointNet's (issue 25's goal for ``pointpatch_st``: <= 2x), then a profile of the
+point-patch update: the share of farthest-point sampling and kNN grouping, and of the other parts.
 
 Paper: https://arxiv.org/abs/2306.06799; PointPatchRL: https://arxiv.org/abs/2410.18800
 """
