@@ -150,6 +150,44 @@ def test_rigid_augmentations_are_marked_and_others_not():
     for names in ("jitter", "dropout", "shift+jitter"):
         assert not make_augmentation(names, space).rigid
     assert not make_augmentation(th.nn.Identity(), space).rigid  # a module of the user's: not vouched for
+    assert make_augmentation("shift", space).translation
+    for names in ("rotate", "color", "shift+rotate", "shift+jitter"):
+        assert not make_augmentation(names, space).translation
+    assert not make_augmentation(th.nn.Identity(), space).translation
+
+
+@pytest.mark.parametrize("cls", [PointPatchExtractor, SpatioTemporalPointPatchExtractor])
+def test_translated_copies_encode_their_sources_patches_once_with_the_same_features_and_gradients(cls):
+    """Under a shift, noted copies take their source's patch tokens (the mini-PointNet runs on the B source
+    rows alone, once) plus their own shifted centres' embeddings: the copies' own features and gradients."""
+    th.manual_seed(0)
+    space = stacked_space(2) if cls is SpatioTemporalPointPatchExtractor else spaces.Box(-1, 1, (40, 8))
+    ext = cls(space, **SMALL).double()
+    source = clouds(3, 40, 8)
+    source[..., 6:] = th.eye(2, dtype=th.float64).repeat_interleave(20, 0)
+    copies = make_augmentation("shift", space)(source.repeat(2, 1, 1))
+    plain = copies.clone()  # the same values, not noted
+    expected = ext(plain)
+    expected_grads = th.autograd.grad(expected.square().sum(), list(ext.parameters()))
+    encoded = []
+    tokens_of = ext.source_patch_tokens
+    ext.source_patch_tokens = lambda obs: encoded.append(obs) or tokens_of(obs)  # type: ignore[method-assign]
+    GROUPING_CACHE.note_copies(copies, source, 2, translation=True)
+    shared = ext(copies)
+    assert len(encoded) == 1 and encoded[0] is source
+    th.testing.assert_close(shared, expected)
+    grads = th.autograd.grad(shared.square().sum(), list(ext.parameters()))
+    for a, b in zip(grads, expected_grads, strict=True):
+        th.testing.assert_close(a, b)
+    # the actor's slice: the first copy's rows, from the source's first rows
+    th.testing.assert_close(ext(copies[:2]), ext(plain[:2].clone()))
+    assert encoded[-1].shape[0] == 2 and encoded[-1].data_ptr() == source.data_ptr()
+    # rigid but not a translation (a rotation): each copy's own patches
+    rotated = make_augmentation("rotate", space)(source.repeat(2, 1, 1))
+    GROUPING_CACHE.note_copies(rotated, source, 2)
+    count = len(encoded)
+    th.testing.assert_close(ext(rotated), ext(rotated.clone()))
+    assert len(encoded) == count
 
 
 @pytest.mark.parametrize("cls", [PointPatchExtractor, SpatioTemporalPointPatchExtractor])
@@ -185,6 +223,10 @@ def test_drq_notes_its_rigid_copies_only():
     obs = th.rand(4, *env.observation_space.shape)
     copies = shifted.augment_copies(obs, 2)
     assert GROUPING_CACHE._source_of(copies) == (obs, 2)
+    assert GROUPING_CACHE.translated_source(copies) == (obs, 2)
+    rotated = DrQ("PointCloudPolicy", env, **TINY, augmentations="rotate", K=2, M=2)
+    copies = rotated.augment_copies(obs, 2)
+    assert GROUPING_CACHE._source_of(copies) == (obs, 2) and GROUPING_CACHE.translated_source(copies) is None
     jittered = DrQ("PointCloudPolicy", env, **TINY, augmentations="jitter", K=2, M=2)
     assert GROUPING_CACHE._source_of(jittered.augment_copies(obs, 2)) is None
 

@@ -41,6 +41,10 @@ class BaseAugmentation(nn.Module):
     #: between a sample's points, their order and their copies are kept, so a grouping by distance
     #: (farthest-point sampling, kNN) of an augmented copy is the un-augmented sample's
     rigid: bool = False
+    #: Whether it only translates each sample's xyz (one offset per sample, the other channels as they are):
+    #: then xyz relative to a point of the sample (a patch's centred coordinates) are the un-augmented
+    #: sample's too. Implies :attr:`rigid`
+    translation: bool = False
 
     def __init__(
         self,
@@ -120,6 +124,7 @@ class RandomShift3D(PointCloudAugmentation):
     """
 
     rigid = True
+    translation = True
 
     def __init__(
         self, observation_space: spaces.Space | None = None, c: float | Sequence[float] = 0.15, **kwargs: Any
@@ -338,6 +343,11 @@ class Augmentation(nn.Module):
     def rigid(self) -> bool:
         """Whether every augmentation is rigid (:attr:`BaseAugmentation.rigid`; other modules are not)."""
         return all(getattr(aug, "rigid", False) for aug in self.augmentations)
+
+    @property
+    def translation(self) -> bool:
+        """Whether every augmentation only translates (:attr:`BaseAugmentation.translation`)."""
+        return all(getattr(aug, "translation", False) for aug in self.augmentations)
 
 
 AUGMENTATIONS: dict[str, Callable[..., BaseAugmentation]] = {

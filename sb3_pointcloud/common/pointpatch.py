@@ -95,6 +95,18 @@ def knn_patches(xyz: th.Tensor, centres: th.Tensor, k: int, valid: th.Tensor | N
     return th.where(th.isinf(nearest), index[..., :1], index)
 
 
+#: On CPU, point rows (patches x points per patch) per chunk of the patch MLP: a chunk's activations stay in
+#: cache, ~4x faster than one pass over a batch's 32k rows whose fresh blocks the allocator must fault in.
+CPU_CHUNK_ROWS = 8192
+
+
+def _chunk_patches(patches: th.Tensor) -> int:
+    """Patches per chunk of ``(P, k, C)`` patches: all on accelerators, ~:data:`CPU_CHUNK_ROWS` rows on CPU."""
+    if patches.device.type != "cpu":
+        return max(1, patches.shape[0])
+    return max(1, CPU_CHUNK_ROWS // max(1, patches.shape[1]))
+
+
 class _PatchMax(th.autograd.Function):
     """``amax`` over dim 2 with a leaner backward: the gradient goes to the winners, shared evenly among
     ties (as ``amax``'s, which are copies of one point here). On CPU this is ~3x faster than ``max``
@@ -193,31 +205,49 @@ class PatchTokenizer(nn.Module):
             return centre_index, knn_patches(points[..., :3], centres, self.patch_size, valid)
 
     def forward(
-        self, points: th.Tensor, grouping: tuple[th.Tensor, th.Tensor] | None = None
+        self,
+        points: th.Tensor,
+        grouping: tuple[th.Tensor, th.Tensor] | None = None,
+        patch_tokens: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """Tokens ``(B, m, width)`` and centres ``(B, m, 3)``; ``grouping``: :meth:`group`'s result for these
-        points, if already known."""
+        points, if already known; ``patch_tokens``: :meth:`patch_tokens` of these points, if already known
+        (those of the un-translated points: they are translation invariant)."""
         centre_index, patch_index = grouping if grouping is not None else self.group(points)
+        if patch_tokens is None:
+            patch_tokens = self.patch_tokens(points, centre_index, patch_index)
+        centres = points[th.arange(points.shape[0], device=points.device)[:, None], centre_index, :3]
+        embedding = self.centre_embedding[1:](narrow_input_linear(centres, self.centre_embedding[0]))
+        return patch_tokens + embedding, centres
+
+    def patch_tokens(self, points: th.Tensor, centre_index: th.Tensor, patch_index: th.Tensor) -> th.Tensor:
+        """The mini-PointNet's token of every patch, ``(B, m, width)``, without the centre embedding: a
+        function of the centred coordinates (and other channels) only, so the same for a translated cloud."""
         b, n, c = points.shape
         centres = points[th.arange(b, device=points.device)[:, None], centre_index, :3]  # (B, m, 3)
         # the patches as rows of the flat points (index_select: 2.5x faster than advanced indexing + cat on
-        # CPU), then in place (a fresh copy, no gradient) in centre-relative coordinates: (B, m, k, C)
+        # CPU), then in place (a fresh copy, no gradient) in centre-relative coordinates: (B * m, k, C)
         offsets = (th.arange(b, device=points.device) * n).view(b, 1, 1)
         local = points.reshape(b * n, c).index_select(0, (patch_index + offsets).reshape(-1))
         local = local.view(*patch_index.shape, c)
         local[..., :3] -= centres[:, :, None]
+        patches = local.reshape(-1, *local.shape[2:])
         # the last layer's bias is added after the max (max_k(h_k W^T) + b, the same numbers): on CPU an
         # addmm first copies the bias into all B x m x k output rows, and its gradient sums over them
         last = self.point_mlp[-1]
         assert isinstance(last, nn.Linear)  # mlp_ln ends with its Linear (no activation)
-        # on rows (B * m * k, C): the MLP's Linear / LayerNorm run ~30% faster on 2D than on 4D inputs
-        hidden = narrow_input_linear(local.reshape(-1, local.shape[-1]), self.point_mlp[0])
-        features = F.linear(self.point_mlp[1:-1](hidden), last.weight)
-        features = features.view(*local.shape[:-1], -1)  # (B, m, k, width)
-        tokens = patch_max(features)
-        tokens = tokens + last.bias.to(tokens.dtype)
-        embedding = self.centre_embedding[1:](narrow_input_linear(centres, self.centre_embedding[0]))
-        return tokens + embedding, centres
+        # on CPU in chunks of patches whose activations stay in cache
+        chunks = patches.split(_chunk_patches(patches), dim=0)
+        tokens = th.cat([self._max_over_patch(chunk, last.weight) for chunk in chunks])
+        return tokens.view(b, -1, last.out_features) + last.bias.to(tokens.dtype)
+
+    def _max_over_patch(self, patches: th.Tensor, last_weight: th.Tensor) -> th.Tensor:
+        """``max_k(h_k W^T)`` of ``(P, k, C)`` centred patches: ``(P, width)`` (the last bias not added). On
+        rows ``(P * k, C)``: the MLP's Linear / LayerNorm run ~30% faster on 2D than on 4D inputs."""
+        p, k, c = patches.shape
+        hidden = narrow_input_linear(patches.reshape(p * k, c), self.point_mlp[0])
+        features = F.linear(self.point_mlp[1:-1](hidden), last_weight)
+        return patch_max(features.view(1, p, k, -1))[0]
 
 
 class GroupingCache:
@@ -229,7 +259,9 @@ class GroupingCache:
     :meth:`note_copies` goes further: DrQ's ``K`` (or ``M``) augmented copies of a batch under a *rigid*
     augmentation (a shift or z-rotation per sample, colour jitter) have the distances, point order and
     copies of the batch itself, so their grouping by distance is the batch's, repeated: it is computed on
-    the ``B`` source rows once instead of on the ``K * B`` copies.
+    the ``B`` source rows once instead of on the ``K * B`` copies. Under a *translation* (the shift) their
+    patches in centred coordinates are the batch's too (:meth:`translated_source`), so the extractors
+    encode the patches of the ``B`` source rows once and add the centre embeddings of each copy.
 
     :param size: tensors remembered.
     """
@@ -237,22 +269,43 @@ class GroupingCache:
     def __init__(self, size: int = 6):
         self.size = size
         self._entries: list[tuple[weakref.ref, tuple, th.Tensor, tuple[th.Tensor, ...]]] = []
-        self._copies: list[tuple[weakref.ref, weakref.ref, int]] = []
+        self._copies: list[tuple[weakref.ref, weakref.ref, int, bool]] = []
 
-    def note_copies(self, copies: th.Tensor, source: th.Tensor, n: int) -> None:
+    def note_copies(self, copies: th.Tensor, source: th.Tensor, n: int, translation: bool = False) -> None:
         """Declare ``copies`` (``(n * B, ...)``) ``n`` rigidly augmented copies of ``source`` (``(B, ...)``),
-        stacked along the batch axis: their groupings are then ``source``'s, repeated. The caller vouches
-        for the rigidity (DrQ asks its augmentation's ``rigid``)."""
+        stacked along the batch axis: their groupings are then ``source``'s, repeated; with
+        ``translation``, each copy is ``source`` translated (xyz only, one offset per sample). The caller
+        vouches for it (DrQ asks its augmentation's ``rigid`` and ``translation``)."""
         if copies is source or copies.shape[0] != n * source.shape[0]:
             return
         self._copies = [c for c in self._copies if c[0]() is not None and c[1]() is not None][-self.size :]
-        self._copies.append((weakref.ref(copies), weakref.ref(source), n))
+        self._copies.append((weakref.ref(copies), weakref.ref(source), n, translation))
 
     def _source_of(self, points: th.Tensor) -> tuple[th.Tensor, int] | None:
-        for copies_ref, source_ref, n in self._copies:
+        for copies_ref, source_ref, n, _ in self._copies:
             copies, source = copies_ref(), source_ref()
             if copies is points and source is not None:
                 return source, n
+        return None
+
+    def translated_source(self, points: th.Tensor) -> tuple[th.Tensor, int] | None:
+        """``(source, n)`` where ``points`` are ``n`` noted translated copies of ``source``, or their first
+        ``r <= B`` rows (``source[:r]``, 1), else ``None``."""
+        rows = points.shape[0]
+        for copies_ref, source_ref, n, translation in self._copies:
+            copies, source = copies_ref(), source_ref()
+            if not translation or copies is None or source is None:
+                continue
+            if copies is points:
+                return source, n
+            leading = (
+                rows <= source.shape[0]
+                and points.data_ptr() == copies.data_ptr()
+                and points.stride() == copies.stride()
+                and points.shape[1:] == copies.shape[1:]
+            )
+            if leading:
+                return source[:rows], 1
         return None
 
     def get(
@@ -286,16 +339,19 @@ class GroupingCache:
 
 
 def note_rigid_copies(
-    copies: th.Tensor | Mapping[str, th.Tensor], source: th.Tensor | Mapping[str, th.Tensor], n: int
+    copies: th.Tensor | Mapping[str, th.Tensor],
+    source: th.Tensor | Mapping[str, th.Tensor],
+    n: int,
+    translation: bool = False,
 ) -> None:
     """:meth:`GroupingCache.note_copies` for :data:`GROUPING_CACHE`, also for Dict observations (each
     tensor entry with its source entry)."""
     if isinstance(copies, Mapping) and isinstance(source, Mapping):
         for key, value in copies.items():
             if isinstance(value, th.Tensor) and isinstance(source.get(key), th.Tensor):
-                GROUPING_CACHE.note_copies(value, source[key], n)
+                GROUPING_CACHE.note_copies(value, source[key], n, translation)
     elif isinstance(copies, th.Tensor) and isinstance(source, th.Tensor):
-        GROUPING_CACHE.note_copies(copies, source, n)
+        GROUPING_CACHE.note_copies(copies, source, n, translation)
 
 
 #: Shared by every point-patch extractor of the process.
@@ -358,6 +414,20 @@ class _PointPatchBase(BaseFeaturesExtractor):
     def pool(self, tokens: th.Tensor) -> th.Tensor:
         return self.head(th.cat([tokens.amax(dim=1), tokens.mean(dim=1)], dim=-1)).float()
 
+    def translated_patch_tokens(self, observations: th.Tensor) -> th.Tensor | None:
+        """For noted translated copies (:meth:`GroupingCache.translated_source`), their patch tokens: their
+        source's (encoded once, with autograd), repeated; otherwise ``None``."""
+        translated = GROUPING_CACHE.translated_source(observations)
+        if translated is None:
+            return None
+        source, n = translated
+        tokens = self.source_patch_tokens(source)
+        return tokens.repeat(n, *[1] * (tokens.dim() - 1))
+
+    def source_patch_tokens(self, observations: th.Tensor) -> th.Tensor:
+        """:meth:`PatchTokenizer.patch_tokens` of observations, in the layout the tokenizer reads."""
+        raise NotImplementedError
+
 
 class PointPatchExtractor(_PointPatchBase):
     """Point-patch transformer on one cloud (PointPatchRL, https://arxiv.org/abs/2410.18800): ``num_patches``
@@ -399,12 +469,19 @@ class PointPatchExtractor(_PointPatchBase):
         self.tokenizer = PatchTokenizer(space.shape[1], num_patches, patch_size, mlp_dims, width)
         self.transformer = transformer(width, heads, layers)
 
+    def grouping(self, observations: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Centre and patch indices of observations (cached)."""
+        return GROUPING_CACHE.get(observations, self.grouping_params(observations), self.tokenizer.group)
+
+    def source_patch_tokens(self, observations: th.Tensor) -> th.Tensor:
+        return self.tokenizer.patch_tokens(observations, *self.grouping(observations))
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__, any_num_points=True)
-        params = self.grouping_params(observations)
-        grouping = GROUPING_CACHE.get(observations, params, self.tokenizer.group)
+        grouping = self.grouping(observations)
         with autocast(self.mixed_precision, observations.device):
-            tokens, _ = self.tokenizer(observations, grouping)
+            patch_tokens = self.translated_patch_tokens(observations)
+            tokens, _ = self.tokenizer(observations, grouping, patch_tokens)
             return self.pool(run_transformer(self.transformer, tokens))
 
 
@@ -461,15 +538,24 @@ class SpatioTemporalPointPatchExtractor(_PointPatchBase):
         centre_index, patch_index = self.tokenizer.group(self.frames(observations))
         return centre_index.reshape(b, k, -1), patch_index.reshape(b, k, *patch_index.shape[1:])
 
+    def frame_grouping(self, observations: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """:meth:`group` (cached) per frame: ``(B * k, m)`` centre and ``(B * k, m, p)`` patch indices."""
+        centre_index, patch_index = GROUPING_CACHE.get(
+            observations, self.grouping_params(observations), self.group
+        )
+        frames = observations.shape[0] * self.layout.frame_stack
+        return centre_index.reshape(frames, -1), patch_index.reshape(frames, *patch_index.shape[2:])
+
+    def source_patch_tokens(self, observations: th.Tensor) -> th.Tensor:
+        return self.tokenizer.patch_tokens(self.frames(observations), *self.frame_grouping(observations))
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
         check_batch_shape(observations, self._observation_space, type(self).__name__)
         frames = self.frames(observations)  # (B * k, N, C)
         b, k = observations.shape[0], self.layout.frame_stack
-        centre_index, patch_index = GROUPING_CACHE.get(
-            observations, self.grouping_params(observations), self.group
-        )
-        grouping = (centre_index.reshape(b * k, -1), patch_index.reshape(b * k, *patch_index.shape[2:]))
+        grouping = self.frame_grouping(observations)
         with autocast(self.mixed_precision, observations.device):
-            tokens, _ = self.tokenizer(frames, grouping)  # (B * k, m, width)
+            patch_tokens = self.translated_patch_tokens(observations)
+            tokens, _ = self.tokenizer(frames, grouping, patch_tokens)  # (B * k, m, width)
             tokens = tokens.reshape(b, k, -1, tokens.shape[-1]) + self.time_embedding
             return self.pool(run_transformer(self.transformer, tokens.reshape(b, -1, tokens.shape[-1])))

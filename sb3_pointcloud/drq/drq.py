@@ -213,10 +213,11 @@ class DrQ(SAC):
 
     def augment_copies(self, obs: PyTorchObs, n: int) -> PyTorchObs:
         """``n`` independently augmented copies of a batch, concatenated along the batch axis; under a rigid
-        augmentation, noted as copies of ``obs`` (point-patch encoders then group ``obs`` once)."""
+        augmentation, noted as copies of ``obs`` (point-patch encoders then group ``obs`` once, and under a
+        translation encode its patches once)."""
         copies = self.augment(repeat_obs(obs, n))
         if self.augment.rigid:
-            note_rigid_copies(copies, obs, n)
+            note_rigid_copies(copies, obs, n, translation=self.augment.translation)
         return copies
 
     def target_q_values(
