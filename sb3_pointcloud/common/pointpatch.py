@@ -101,7 +101,8 @@ CPU_CHUNK_ROWS = 8192
 
 
 def _chunk_patches(patches: th.Tensor) -> int:
-    """Patches per chunk of ``(P, k, C)`` patches: all on accelerators, ~:data:`CPU_CHUNK_ROWS` rows on CPU."""
+    """Patches per chunk of ``(P, k, C)`` patches: all on accelerators, ~:data:`CPU_CHUNK_ROWS` rows on CPU
+    (activations in cache)."""
     if patches.device.type != "cpu":
         return max(1, patches.shape[0])
     return max(1, CPU_CHUNK_ROWS // max(1, patches.shape[1]))
