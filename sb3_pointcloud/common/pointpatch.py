@@ -96,7 +96,8 @@ def knn_patches(xyz: th.Tensor, centres: th.Tensor, k: int, valid: th.Tensor | N
 
 
 #: On CPU, point rows (patches x points per patch) per chunk of the patch MLP: a chunk's activations stay in
-#: cache, ~4x faster than one pass over a batch's 32k rows whose fresh blocks the allocator must fault in.
+#: cache and reuse the allocator's blocks (one pass over a batch's 32k rows needs 8 MB blocks, which a cold
+#: allocator faults in: ~4x slower then; in a warm training process the chunks save ~3% of the update).
 CPU_CHUNK_ROWS = 8192
 
 
