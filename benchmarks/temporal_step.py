@@ -1,6 +1,6 @@
 """One DrQ update with each temporal encoder at the temporal experiment's settings, and where its time goes.
 
-``python benchmarks/temporal_step.py --frames 2 --steps 20 [--fp32 | --bf16]``
+``python benchmarks/temporal_step.py --frames 2 --steps 20 [--fp32 | --bf16] [--ablate-translated-copies]``
 
 The agents of the ``temporal`` experiment (MovingReacher3D, the Reacher3D CPU sizes: batch 32, K = M = 2,
 256 x 256 heads, PointNet ``[32, 64, 128]`` -> 128) with ``--frames`` frames act ``learning_starts`` random
@@ -58,13 +58,20 @@ def one_update(model: Any) -> float:
     return timed_update(model)[0]
 
 
-def timed_update(model: Any) -> tuple[float, float]:
+def timed_update(model: Any, translated_copies: bool = True) -> tuple[float, float]:
     """Wall and CPU (this thread's) seconds of one DrQ update: on a machine shared with other jobs the CPU
-    time is what the update costs, the wall time also holds the time the scheduler gave the others."""
+    time is what the update costs, the wall time also holds the time the scheduler gave the others.
+    ``translated_copies=False``: point-patch encoders encode each augmented copy's patches (the ablation)."""
     model._n_updates = 0  # an even step: critic, actor and targets
-    start, cpu_start = time.perf_counter(), time.thread_time()
-    model.train(gradient_steps=1, batch_size=model.batch_size)
-    return time.perf_counter() - start, time.thread_time() - cpu_start
+    cache = pointpatch.GROUPING_CACHE
+    if not translated_copies:
+        cache.translated_source = lambda points: None  # type: ignore[method-assign]
+    try:
+        start, cpu_start = time.perf_counter(), time.thread_time()
+        model.train(gradient_steps=1, batch_size=model.batch_size)
+        return time.perf_counter() - start, time.thread_time() - cpu_start
+    finally:
+        cache.__dict__.pop("translated_source", None)
 
 
 def profile_point_patch(model: Any, steps: int) -> None:
@@ -106,6 +113,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--warmup", type=int, default=3, help="untimed updates per agent")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--ablate-translated-copies",
+        action="store_true",
+        help="also time the point-patch update with DrQ's translated copies encoded one by one (as before "
+        "GroupingCache.translated_source), interleaved with the others",
+    )
     precision = parser.add_mutually_exclusive_group()
     precision.add_argument(
         "--fp32",
@@ -119,10 +132,14 @@ def main(argv: list[str] | None = None) -> None:
     frames = f"{args.frames} frame" + ("s" if args.frames > 1 else "")
     labels = [f"DrQ {encoder} {frames}" for encoder in ENCODERS]
     models = [build(label, args.device, chosen) for label in labels]
-    times: list[list[tuple[float, float]]] = [[] for _ in models]
+    runs = [(model, False) for model in models]
+    if args.ablate_translated_copies:
+        labels.append(f"{labels[-1]}, copies one by one")
+        runs.append((models[-1], True))
+    times: list[list[tuple[float, float]]] = [[] for _ in runs]
     for i in range(args.warmup + args.steps):
-        for model, model_times in zip(models, times, strict=True):
-            seconds = timed_update(model)
+        for (model, ablated), model_times in zip(runs, times, strict=True):
+            seconds = timed_update(model, translated_copies=not ablated)
             if i >= args.warmup:
                 model_times.append(seconds)
     wall = [statistics.median(w for w, _ in t) for t in times]
@@ -133,9 +150,10 @@ def main(argv: list[str] | None = None) -> None:
         "(wall; CPU time of the thread):",
         flush=True,
     )
+    column = max(len(label) for label in labels) + 2
     for label, w, c in zip(labels, wall, cpu, strict=True):
         print(
-            f"  {label:<36}{1e3 * w:8.1f} ms  {w / wall[0]:5.2f}x one-hot   "
+            f"  {label:<{column}}{1e3 * w:8.1f} ms  {w / wall[0]:5.2f}x one-hot   "
             f"CPU {1e3 * c:6.1f} ms  {c / cpu[0]:5.2f}x",
             flush=True,
         )
