@@ -39,6 +39,16 @@ def clouds(b: int, n: int, c: int = 6, seed: int = 0) -> th.Tensor:
     return th.rand(b, n, c, generator=g, dtype=th.float64) * 2 - 1
 
 
+def extractor_and_source(cls: type) -> tuple[spaces.Space, th.nn.Module, th.Tensor]:
+    """A float64 extractor of ``cls`` and a batch of 3 two-frame clouds of 40 points (one-hot frame ids in
+    channels 6-7) for it."""
+    th.manual_seed(0)
+    space = stacked_space(2) if cls is SpatioTemporalPointPatchExtractor else spaces.Box(-1, 1, (40, 8))
+    source = clouds(3, 40, 8)
+    source[..., 6:] = th.eye(2, dtype=th.float64).repeat_interleave(20, 0)
+    return space, cls(space, **SMALL).double(), source
+
+
 def test_farthest_point_sampling_matches_a_brute_force_loop():
     xyz = clouds(3, 40, 3)
     valid = th.rand(3, 40, generator=th.Generator().manual_seed(1)) > 0.3
@@ -160,11 +170,7 @@ def test_rigid_augmentations_are_marked_and_others_not():
 def test_translated_copies_encode_their_sources_patches_once_with_the_same_features_and_gradients(cls):
     """Under a shift, noted copies take their source's patch tokens (the mini-PointNet runs on the B source
     rows alone, once) plus their own shifted centres' embeddings: the copies' own features and gradients."""
-    th.manual_seed(0)
-    space = stacked_space(2) if cls is SpatioTemporalPointPatchExtractor else spaces.Box(-1, 1, (40, 8))
-    ext = cls(space, **SMALL).double()
-    source = clouds(3, 40, 8)
-    source[..., 6:] = th.eye(2, dtype=th.float64).repeat_interleave(20, 0)
+    space, ext, source = extractor_and_source(cls)
     copies = make_augmentation("shift", space)(source.repeat(2, 1, 1))
     plain = copies.clone()  # the same values, not noted
     expected = ext(plain)
@@ -194,11 +200,7 @@ def test_translated_copies_encode_their_sources_patches_once_with_the_same_featu
 def test_rigid_copies_are_grouped_once_as_their_source(cls):
     """Noted copies under a shift + z-rotation get the source's grouping, repeated, computed on the source
     rows alone; it is the copies' own grouping (FPS and kNN see only distances)."""
-    th.manual_seed(0)
-    space = stacked_space(2) if cls is SpatioTemporalPointPatchExtractor else spaces.Box(-1, 1, (40, 8))
-    ext = cls(space, **SMALL).double()
-    source = clouds(3, 40, 8)
-    source[..., 6:] = th.eye(2, dtype=th.float64).repeat_interleave(20, 0)
+    space, ext, source = extractor_and_source(cls)
     copies = make_augmentation("shift+rotate", space)(source.repeat(2, 1, 1))
     cache, seen = GroupingCache(), []
 
