@@ -36,7 +36,7 @@ from torch.nn import functional as F
 from sb3_pointcloud.common.precision import autocast, check_mixed_precision
 from sb3_pointcloud.common.preprocessing import check_batch_shape
 from sb3_pointcloud.common.temporal import frame_layout, split_frames
-from sb3_pointcloud.common.torch_layers import first_copies, mlp_ln
+from sb3_pointcloud.common.torch_layers import first_copies, mlp_ln, samples_per_chunk
 
 POINTPATCH_URL = "https://arxiv.org/abs/2410.18800"
 
@@ -95,18 +95,11 @@ def knn_patches(xyz: th.Tensor, centres: th.Tensor, k: int, valid: th.Tensor | N
     return th.where(th.isinf(nearest), index[..., :1], index)
 
 
-#: On CPU, point rows (patches x points per patch) per chunk of the patch MLP: a chunk's activations stay in
-#: cache and reuse the allocator's blocks (one pass over a batch's 32k rows needs 8 MB blocks, which a cold
-#: allocator faults in: ~4x slower then; in a warm training process the chunks save ~3% of the update).
+#: On CPU, point rows (patches x points per patch) per chunk of the patch MLP (:func:`samples_per_chunk`): a
+#: chunk's activations stay in cache and reuse the allocator's blocks (one pass over a batch's 32k rows needs
+#: 8 MB blocks, which a cold allocator faults in: ~4x slower then; in a warm training process the chunks save
+#: ~3% of the update).
 CPU_CHUNK_ROWS = 8192
-
-
-def _chunk_patches(patches: th.Tensor) -> int:
-    """Patches per chunk of ``(P, k, C)`` patches: all on accelerators, ~:data:`CPU_CHUNK_ROWS` rows on CPU
-    (activations in cache)."""
-    if patches.device.type != "cpu":
-        return max(1, patches.shape[0])
-    return max(1, CPU_CHUNK_ROWS // max(1, patches.shape[1]))
 
 
 class _PatchMax(th.autograd.Function):
@@ -239,7 +232,7 @@ class PatchTokenizer(nn.Module):
         last = self.point_mlp[-1]
         assert isinstance(last, nn.Linear)  # mlp_ln ends with its Linear (no activation)
         # on CPU in chunks of patches whose activations stay in cache
-        chunks = patches.split(_chunk_patches(patches), dim=0)
+        chunks = patches.split(samples_per_chunk(patches, cpu_points=CPU_CHUNK_ROWS), dim=0)
         tokens = th.cat([self._max_over_patch(chunk, last.weight) for chunk in chunks])
         return tokens.view(b, -1, last.out_features) + last.bias.to(tokens.dtype)
 
@@ -250,6 +243,17 @@ class PatchTokenizer(nn.Module):
         hidden = narrow_input_linear(patches.reshape(p * k, c), self.point_mlp[0])
         features = F.linear(self.point_mlp[1:-1](hidden), last_weight)
         return patch_max(features.view(1, p, k, -1))[0]
+
+
+def _leading_rows_of(points: th.Tensor, base: th.Tensor) -> bool:
+    """Whether ``points`` is ``base`` or a leading slice of its rows (the same storage, strides, dtype and row
+    shape)."""
+    return base is points or (
+        points.data_ptr() == base.data_ptr()
+        and points.stride() == base.stride()
+        and points.shape[1:] == base.shape[1:]
+        and points.dtype == base.dtype
+    )
 
 
 class GroupingCache:
@@ -300,13 +304,7 @@ class GroupingCache:
                 continue
             if copies is points:
                 return source, n
-            leading = (
-                rows <= source.shape[0]
-                and points.data_ptr() == copies.data_ptr()
-                and points.stride() == copies.stride()
-                and points.shape[1:] == copies.shape[1:]
-            )
-            if leading:
+            if rows <= source.shape[0] and _leading_rows_of(points, copies):
                 return source[:rows], 1
         return None
 
@@ -321,13 +319,7 @@ class GroupingCache:
             base = ref()
             if base is None or key != params or rows > base.shape[0]:
                 continue
-            same = base is points or (
-                points.data_ptr() == base.data_ptr()
-                and points.stride() == base.stride()
-                and points.shape[1:] == base.shape[1:]
-                and points.dtype == base.dtype
-            )
-            if same and th.equal(xyz[:rows], points[..., :3]):
+            if _leading_rows_of(points, base) and th.equal(xyz[:rows], points[..., :3]):
                 return tuple(v[:rows] for v in value)
         noted = self._source_of(points)
         if noted is not None:

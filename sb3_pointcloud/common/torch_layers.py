@@ -75,12 +75,12 @@ def pad_rows_to_bucket(index: th.Tensor, bucket: int = WINNER_ROWS_BUCKET) -> th
     return th.cat([index, index[-1:].expand(padding)]) if padding and len(index) else index
 
 
-def _chunk_samples(x: th.Tensor, dtype: th.dtype = th.float32) -> int:
-    """Samples per chunk: the whole batch on accelerators; on CPU, ~``CPU_CHUNK_POINTS`` fp32 points'
-    worth of activations in ``dtype`` (the same bytes, so twice the points in bf16)."""
+def samples_per_chunk(x: th.Tensor, dtype: th.dtype = th.float32, cpu_points: int = CPU_CHUNK_POINTS) -> int:
+    """Samples per chunk of ``(B, N, ...)`` inputs: the whole batch on accelerators; on CPU, ~``cpu_points``
+    fp32 points' worth of activations in ``dtype`` (the same bytes, so twice the points in bf16)."""
     if x.device.type != "cpu":
         return max(1, x.shape[0])
-    points = CPU_CHUNK_POINTS * th.float32.itemsize // dtype.itemsize
+    points = cpu_points * th.float32.itemsize // dtype.itemsize
     return max(1, points // max(1, x.shape[1]))
 
 
@@ -188,7 +188,7 @@ class PointNetExtractor(BaseFeaturesExtractor):
             channels = th.arange(winners.shape[1], device=winners.device)
             pooled = scores[which.reshape(winners.shape), channels]
         else:  # inference (targets, acting): chunk by chunk, without indices
-            chunk_samples = _chunk_samples(observations, self._pass_dtype())
+            chunk_samples = samples_per_chunk(observations, self._pass_dtype())
             chunks = observations.split(chunk_samples, dim=0)
             one_dtype = self._low_precision(chunk_samples)
             if one_dtype is not None:
@@ -227,7 +227,7 @@ class PointNetExtractor(BaseFeaturesExtractor):
     @th.no_grad()
     def argmax_points(self, observations: th.Tensor) -> th.Tensor:
         """Index of the point that wins the max-pool, per sample and output channel, ``(B, C_out)``."""
-        chunk_samples = _chunk_samples(observations, self._pass_dtype())
+        chunk_samples = samples_per_chunk(observations, self._pass_dtype())
         chunks = observations.split(chunk_samples, dim=0)
         one_dtype = self._low_precision(chunk_samples)
         if one_dtype is not None:
