@@ -65,8 +65,8 @@ def sphere_centre(points: np.ndarray, radius_range: tuple[float, float]) -> tupl
 
 
 def goal_estimate(target_centres: list[np.ndarray]) -> np.ndarray:
-    """Where the target will be one frame after the last, at constant velocity (least squares over the
-    frames: the mean velocity between the first and the last)."""
+    """Where the target will be one frame after the last, at constant velocity: the mean velocity between
+    the first and the last frame (the least-squares slope for the env's at most 3 frames)."""
     if len(target_centres) == 1:
         return target_centres[0]
     velocity = (target_centres[-1] - target_centres[0]) / (len(target_centres) - 1)
@@ -78,15 +78,14 @@ def geometric_action(obs: np.ndarray, env: gym.Env) -> tuple[np.ndarray | None, 
     used; ``None`` when a sphere is hidden in some frame."""
     layout = default_layout(env.observation_space)
     frames = obs.reshape(layout.frame_stack, layout.points_per_frame, -1)
-    red, green = layout.index("r"), layout.index("g")
+    is_agent = frames[..., layout.index("r")] > frames[..., layout.index("g")]  # red agent, green target
     radius_range = env.get_wrapper_attr("radius_range")
     targets, fitted = [], []
-    for frame in frames:
-        is_agent = frame[:, red] > frame[:, green]
-        target, used = sphere_centre(frame[~is_agent, :3], radius_range)
+    for frame, agent_points in zip(frames, is_agent, strict=True):
+        target, used = sphere_centre(frame[~agent_points, :3], radius_range)
         targets.append(target)
         fitted.append(used)
-    agent, used = sphere_centre(frames[-1][frames[-1][:, red] > frames[-1][:, green], :3], radius_range)
+    agent, used = sphere_centre(frames[-1][is_agent[-1], :3], radius_range)
     fitted.append(used)
     offset = goal_estimate(targets) - agent
     if np.isnan(offset).any():

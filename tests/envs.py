@@ -6,10 +6,13 @@ exercised on something non-trivial, but nothing here is meant to be learned with
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
 import warnings
+from pathlib import Path
+from types import ModuleType
 
 import gymnasium as gym
 import numpy as np
@@ -179,3 +182,13 @@ def quiet_env_checks(env: gym.Env) -> None:
         warnings.filterwarnings("ignore", message=".*different from the unwrapped version.*")
         gym_check_env(env, skip_render_check=True)
         sb3_check_env(env)
+
+
+def load_benchmark(name: str) -> ModuleType:
+    """The module of ``benchmarks/<name>.py`` (the benchmarks are scripts, not a package)."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

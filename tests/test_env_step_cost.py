@@ -1,25 +1,13 @@
 """DMC step cost: the cheap default shadow map keeps the image, the lift's index gathers keep the points,
 and ``benchmarks/envs.py`` compares a point-cloud step with a state step plus the same camera's render."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from sb3_pointcloud.envs.dmc import DMCEnv, dmc_processor
 from sb3_pointcloud.envs.rendering import MujocoCamera
 from sb3_pointcloud.pointcloud.camera import DepthLifter, opencv_pose
-
-BENCHMARK = Path(__file__).resolve().parents[1] / "benchmarks" / "envs.py"
-
-
-def _load_benchmark():
-    spec = importlib.util.spec_from_file_location("benchmark_envs", BENCHMARK)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tests.envs import load_benchmark
 
 
 @pytest.mark.parametrize("domain, task", [("cheetah", "run"), ("walker", "walk")])
@@ -68,7 +56,7 @@ def test_lift_matches_masked_lift_on_dmc_frames():
 
 
 def test_bare_render_draws_the_env_image():
-    bench = _load_benchmark()
+    bench = load_benchmark("envs")
     env = DMCEnv("finger", "spin")
     env.reset(seed=0)
     env.step(env.action_space.sample())
@@ -82,7 +70,7 @@ def test_bare_render_draws_the_env_image():
 
 
 def test_step_cost_reports_the_three_times_and_their_ratio():
-    bench = _load_benchmark()
+    bench = load_benchmark("envs")
     result = bench.step_cost("cartpole", "swingup", steps=4, frame_stack=3)
     assert set(result) == {"state", "render", "pointcloud", "ratio"}
     assert all(result[key] > 0 for key in ("state", "render", "pointcloud"))

@@ -1,7 +1,6 @@
 """``benchmarks/geometric_floor.py``: the sphere fit and the extrapolation are exact where they should be,
 and the script's policy reads the velocity from 2 frames (tiny budget)."""
 
-import importlib.util
 import os
 import re
 import subprocess
@@ -11,11 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.envs import load_benchmark
+
 ROOT = Path(__file__).resolve().parents[1]
-SPEC = importlib.util.spec_from_file_location("geometric_floor", ROOT / "benchmarks" / "geometric_floor.py")
-assert SPEC is not None and SPEC.loader is not None
-geometric_floor = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(geometric_floor)
+geometric_floor = load_benchmark("geometric_floor")
 
 
 def test_fit_sphere_recovers_a_cap_far_from_the_origin_and_refuses_too_few_points():
