@@ -1,6 +1,7 @@
 """One DrQ update with each temporal encoder at the temporal experiment's settings, and where its time goes.
 
-``python benchmarks/temporal_step.py --frames 2 --steps 20 [--fp32 | --bf16] [--ablate-translated-copies]``
+``python benchmarks/temporal_step.py --frames 2 --steps 20 [--fp32 | --bf16] [--ablate-translated-copies]
+[--ablate-terminal-target]``
 
 The agents of the ``temporal`` experiment (MovingReacher3D, the Reacher3D CPU sizes: batch 32, K = M = 2,
 256 x 256 heads, PointNet ``[32, 64, 128]`` -> 128) with ``--frames`` frames act ``learning_starts`` random
@@ -58,20 +59,27 @@ def one_update(model: Any) -> float:
     return timed_update(model)[0]
 
 
-def timed_update(model: Any, translated_copies: bool = True) -> tuple[float, float]:
+def timed_update(
+    model: Any, translated_copies: bool = True, terminal_target: bool = True
+) -> tuple[float, float]:
     """Wall and CPU (this thread's) seconds of one DrQ update: on a machine shared with other jobs the CPU
     time is what the update costs, the wall time also holds the time the scheduler gave the others.
-    ``translated_copies=False``: point-patch encoders encode each augmented copy's patches (the ablation)."""
+    ``translated_copies=False``: point-patch encoders encode each augmented copy's patches (the ablation);
+    ``terminal_target=False``: the K next-state passes run although every transition is terminal (the
+    ablation of ``DrQ.compute_target``'s shortcut)."""
     model._n_updates = 0  # an even step: critic, actor and targets
     cache = pointpatch.GROUPING_CACHE
     if not translated_copies:
         cache.translated_source = lambda points: None  # type: ignore[method-assign]
+    if not terminal_target:
+        model.compute_target = model.averaged_target
     try:
         start, cpu_start = time.perf_counter(), time.thread_time()
         model.train(gradient_steps=1, batch_size=model.batch_size)
         return time.perf_counter() - start, time.thread_time() - cpu_start
     finally:
         cache.__dict__.pop("translated_source", None)
+        model.__dict__.pop("compute_target", None)
 
 
 def profile_point_patch(model: Any, steps: int) -> None:
@@ -119,6 +127,12 @@ def main(argv: list[str] | None = None) -> None:
         help="also time the point-patch update with DrQ's translated copies encoded one by one (as before "
         "GroupingCache.translated_source), interleaved with the others",
     )
+    parser.add_argument(
+        "--ablate-terminal-target",
+        action="store_true",
+        help="also time one-hot PointNet and the point patches with the K next-state passes that DrQ skips "
+        "when every transition is terminal (MovingReacher3D is a one-step bandit), interleaved",
+    )
     precision = parser.add_mutually_exclusive_group()
     precision.add_argument(
         "--fp32",
@@ -132,14 +146,18 @@ def main(argv: list[str] | None = None) -> None:
     frames = f"{args.frames} frame" + ("s" if args.frames > 1 else "")
     labels = [f"DrQ {encoder} {frames}" for encoder in ENCODERS]
     models = [build(label, args.device, chosen) for label in labels]
-    runs = [(model, False) for model in models]
+    runs = [(model, {}) for model in models]
     if args.ablate_translated_copies:
         labels.append(f"{labels[-1]}, copies one by one")
-        runs.append((models[-1], True))
+        runs.append((models[-1], dict(translated_copies=False)))
+    if args.ablate_terminal_target:
+        for i in (0, len(models) - 1):
+            labels.append(f"{labels[i]}, next-state passes")
+            runs.append((models[i], dict(terminal_target=False)))
     times: list[list[tuple[float, float]]] = [[] for _ in runs]
     for i in range(args.warmup + args.steps):
-        for (model, ablated), model_times in zip(runs, times, strict=True):
-            seconds = timed_update(model, translated_copies=not ablated)
+        for (model, ablation), model_times in zip(runs, times, strict=True):
+            seconds = timed_update(model, **ablation)
             if i >= args.warmup:
                 model_times.append(seconds)
     wall = [statistics.median(w for w, _ in t) for t in times]

@@ -154,6 +154,32 @@ def test_target_is_mean_over_k_augmentations():
     assert plain.n_target_copies == 1 and plain.n_estimate_copies == 1 and len(plain.augment) == 0
 
 
+def test_target_of_an_all_terminal_batch_is_the_reward(monkeypatch):
+    """A batch whose every transition ends its episode (a bandit) gets eq. 3's value, r, without any
+    next-state pass; one non-terminal row brings the K passes back."""
+    model = filled(make_model(K=2, M=2))
+    data = model.replay_buffer.sample(8)
+    ent_coef = model._current_ent_coef()
+    terminal = th.ones_like(data.dones)
+    full = model.averaged_target(data.next_observations, data.rewards, terminal, model.gamma, ent_coef)
+    th.testing.assert_close(full, data.rewards)  # (1 - d) = 0: the bootstrap term vanishes
+
+    encodes = []
+    encode = model.policy.encode
+    monkeypatch.setattr(model.policy, "encode", lambda *a, **k: encodes.append(1) or encode(*a, **k))
+    target = model.compute_target(data.next_observations, data.rewards, terminal, model.gamma, ent_coef)
+    assert th.equal(target, data.rewards) and not target.requires_grad and not encodes
+    one_open = terminal.clone()
+    one_open[0] = 0
+    th.manual_seed(1)
+    target = model.compute_target(data.next_observations, data.rewards, one_open, model.gamma, ent_coef)
+    assert encodes  # the online and target encoders ran on the K copies
+    th.manual_seed(1)
+    expected = model.averaged_target(data.next_observations, data.rewards, one_open, model.gamma, ent_coef)
+    th.testing.assert_close(target, expected)
+    assert not th.equal(target[0], data.rewards[0])
+
+
 def test_critic_loss_is_mean_over_m_augmentations():
     model = filled(make_model(M=3))
     data = model.replay_buffer.sample(8)

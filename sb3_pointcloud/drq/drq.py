@@ -247,6 +247,21 @@ class DrQ(SAC):
         discounts: th.Tensor | float,
         ent_coef: th.Tensor,
     ) -> th.Tensor:
+        """DrQ eq. 3's target, shape ``(B, 1)``: :meth:`averaged_target`, or ``r`` when every transition of
+        the batch ends its episode (``d = 1``: a bandit such as Reacher3D), where eq. 3's bootstrap term is
+        zero and the K next-state passes would be wasted."""
+        if bool((dones == 1).all()):
+            return rewards.detach().clone()
+        return self.averaged_target(next_obs, rewards, dones, discounts, ent_coef)
+
+    def averaged_target(
+        self,
+        next_obs: PyTorchObs,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        discounts: th.Tensor | float,
+        ent_coef: th.Tensor,
+    ) -> th.Tensor:
         """DrQ eq. 3: the soft TD target averaged over K augmentations of ``next_obs``, shape ``(B, 1)``."""
         k, b = self.n_target_copies, rewards.shape[0]
         if isinstance(discounts, th.Tensor):
