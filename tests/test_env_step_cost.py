@@ -3,11 +3,11 @@ and ``benchmarks/envs.py`` compares a point-cloud step with a state step plus th
 
 import numpy as np
 import pytest
+from envs import load_benchmark
 
 from sb3_pointcloud.envs.dmc import DMCEnv, dmc_processor
 from sb3_pointcloud.envs.rendering import MujocoCamera
 from sb3_pointcloud.pointcloud.camera import DepthLifter, opencv_pose
-from tests.envs import load_benchmark
 
 
 @pytest.mark.parametrize("domain, task", [("cheetah", "run"), ("walker", "walk")])

@@ -7,6 +7,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+from envs import quiet_env_checks
 from gymnasium import spaces
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -21,7 +22,6 @@ from sb3_pointcloud.envs import (
 )
 from sb3_pointcloud.envs.obs_modes import OBS_MODES, ChannelFrameStack, depth_to_uint8
 from sb3_pointcloud.pointcloud import PointCloudBox
-from tests.envs import quiet_env_checks
 
 pytest.importorskip("dm_control")
 from sb3_pointcloud.envs.dmc import PLANET_TASKS, DMCEnv, dmc_processor, make_dmc

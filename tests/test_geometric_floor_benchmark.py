@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from tests.envs import load_benchmark
+from envs import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 geometric_floor = load_benchmark("geometric_floor")

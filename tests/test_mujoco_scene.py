@@ -7,6 +7,7 @@ import multiprocessing as mp
 import gymnasium as gym
 import numpy as np
 import pytest
+from envs import quiet_env_checks
 
 import sb3_pointcloud  # noqa: F401  (registers the ids and the policy alias)
 from sb3_pointcloud.envs.dmc_suite import make_dmc_suite, suite_tasks
@@ -33,7 +34,6 @@ from sb3_pointcloud.pointcloud import (
     PointCloudProcessor,
     VoxelDeduplicate,
 )
-from tests.envs import quiet_env_checks
 
 pytest.importorskip("dm_control")
 mujoco = pytest.importorskip("mujoco")

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from envs import RandomCloudEnv
 from gymnasium import spaces
 
 import sb3_pointcloud  # noqa: F401  (registers the ids)
@@ -23,7 +24,6 @@ from sb3_pointcloud.common.temporal import (
 from sb3_pointcloud.envs.moving_reacher3d import reference_distances
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 from sb3_pointcloud.pointcloud.stacking import stack_frames
-from tests.envs import RandomCloudEnv
 
 ENCODERS = {"pointnet_late": LateFusionPointNetExtractor, "pointnet_motion": MotionPointNetExtractor}
 SMALL = dict(features_dim=12, mlp_dims=(8, 16))
