@@ -1,0 +1,205 @@
+"""Compare finished runs across folders: the table and bar chart of an ablation.
+
+``python -m sb3_pointcloud.experiments.compare "1 update per step=runs/mr3d" "2 updates=runs/mr3d-utd2"
+--metric eval_distance --reference "geometric policy=0.17" --out comparison.png [--table comparison.md]``
+
+Each ``NAME=FOLDER`` is one row: every ``done.json`` under ``FOLDER`` (the runner's ``seed_N`` folders, at
+any depth) is one seed of it, and all of them must be runs of the same agent label and budget, so that a
+row never mixes two agents silently. The rows are the variants of an ablation: the same agent run with
+``--hp`` overrides into separate ``--out`` folders, or run folders copied into ``docs/results/``. It prints
+(and with ``--table`` writes) a Markdown table of ``metric`` per row (mean ± std over seeds, each seed, the
+overrides that differ from the first row, the wall time per run) and draws ``--out``: one bar per row (mean,
+std as error bar, each seed as a dot) and each ``--reference`` as a dashed line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_pointcloud.common.plotting import save_figure
+from sb3_pointcloud.experiments.runner import DONE
+
+
+@dataclass
+class Row:
+    """The finished seeds of one variant: their ``done.json`` (and ``config.json`` where present)."""
+
+    name: str
+    folder: Path
+    results: list[dict[str, Any]]
+    overrides: dict[str, Any] = field(default_factory=dict)
+    #: whether the seeds were run with different overrides (then :attr:`overrides` is the first seed's)
+    mixed_overrides: bool = False
+
+    def values(self, metric: str) -> list[float]:
+        missing = [r["path"] for r in self.results if metric not in r]
+        if missing:
+            raise ValueError(
+                f"{self.name!r}: no {metric!r} in {missing[0]} (metrics: {_metrics(self.results)})"
+            )
+        return [float(r[metric]) for r in self.results]
+
+
+def _metrics(results: Sequence[dict[str, Any]]) -> str:
+    return ", ".join(sorted(k for k in results[0] if isinstance(results[0][k], (int, float)) and k != "seed"))
+
+
+def parse_assignment(text: str) -> tuple[str, str]:
+    """``"NAME=VALUE"`` -> ``(NAME, VALUE)``, split at the last ``=`` (names may hold ``=``, values not)."""
+    name, sep, value = text.rpartition("=")
+    if not sep or not name.strip() or not value.strip():
+        raise ValueError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), value.strip()
+
+
+def load_row(name: str, folder: str | Path) -> Row:
+    """The seeds under ``folder``; a clear error for a folder without finished runs, or with runs of two
+    agents or budgets."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{name!r}: no folder {folder}")
+    paths = sorted(folder.rglob(DONE))
+    if not paths:
+        raise FileNotFoundError(f"{name!r}: no finished run ({DONE}) under {folder}")
+    results, overrides = [], []
+    for path in paths:
+        results.append({**json.loads(path.read_text()), "path": str(path.parent)})
+        config = path.with_name("config.json")
+        agent = json.loads(config.read_text()).get("agent", {}) if config.exists() else {}
+        overrides.append(agent.get("overrides", {}))
+    kinds = {(r.get("label"), r.get("timesteps")) for r in results}
+    if len(kinds) > 1:
+        listed = "; ".join(f"{label} at {steps} steps" for label, steps in sorted(kinds, key=str))
+        raise ValueError(f"{name!r}: the runs under {folder} are of different agents or budgets: {listed}")
+    seeds = [r.get("seed") for r in results]
+    if len(set(seeds)) < len(seeds):
+        raise ValueError(f"{name!r}: a seed appears twice under {folder} ({sorted(seeds, key=str)})")
+    return Row(name, folder, results, overrides[0], any(o != overrides[0] for o in overrides))
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def differing_overrides(rows: Sequence[Row]) -> list[str]:
+    """Per row, its overrides that differ from the first row's, as ``key=value`` (``"-"`` where none)."""
+    base = _flat(rows[0].overrides)
+    cells = []
+    for row in rows:
+        flat = _flat(row.overrides)
+        keys = sorted(k for k in set(flat) | set(base) if flat.get(k) != base.get(k))
+        cell = ", ".join(f"{k}={flat.get(k, '(default)')}" for k in keys) or "-"
+        cells.append(cell + (" (the seeds' overrides differ)" if row.mixed_overrides else ""))
+    return cells
+
+
+def table(rows: Sequence[Row], metric: str, references: Sequence[tuple[str, float]] = ()) -> str:
+    """The Markdown table of ``metric`` per row (mean ± std over seeds, population std as the runner's)."""
+    lines = [
+        f"| variant | agent, steps | seeds | {metric} | per seed | overrides vs the first row "
+        "| wall per run (min) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row, changed in zip(rows, differing_overrides(rows), strict=True):
+        values = row.values(metric)
+        first = row.results[0]
+        by_seed = sorted(zip([int(r.get("seed", -1)) for r in row.results], values, strict=True))
+        per_seed = ", ".join(f"{v:.2f}" for _, v in by_seed)
+        walls = [r["wall_s"] / 60 for r in row.results if "wall_s" in r]
+        wall = f"{min(walls):.1f}-{max(walls):.1f}" if walls else "-"
+        lines.append(
+            f"| {row.name} | {first.get('label')}, {first.get('timesteps')} | {len(values)} | "
+            f"{np.mean(values):.2f} ± {np.std(values):.2f} | {per_seed} | {changed} | {wall} |"
+        )
+    lines += [f"| {name} (reference) | | | {value:.2f} | | | |" for name, value in references]
+    return "\n".join(lines) + "\n"
+
+
+def plot(
+    rows: Sequence[Row],
+    metric: str,
+    output: str | Path,
+    references: Sequence[tuple[str, float]] = (),
+    title: str = "",
+) -> Path:
+    """One horizontal bar per row (mean over seeds, std as error bar, each seed a dot), the references as
+    dashed vertical lines; written to ``output`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 0.5 * len(rows) + 1.6))
+    y = np.arange(len(rows))[::-1]
+    for yi, row in zip(y, rows, strict=True):
+        values = row.values(metric)
+        ax.barh(yi, np.mean(values), xerr=np.std(values), color="tab:blue", alpha=0.45, capsize=3)
+        ax.plot(values, np.full(len(values), yi), "o", color="tab:blue", ms=4)
+        right = max(np.mean(values) + np.std(values), max(values))  # the label right of bar and dots
+        ax.annotate(
+            f"{np.mean(values):.2f} ({len(values)})",
+            (right, yi),
+            xytext=(6, -3),
+            textcoords="offset points",
+            fontsize=8,
+        )
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"][1:]
+    for i, (name, value) in enumerate(references):
+        color = colors[i % len(colors)]
+        ax.axvline(value, ls="--", color=color, label=f"{name}: {value:.2f}")
+    ax.set_yticks(y, [row.name for row in rows])
+    ax.set_xlabel(f"{metric} (mean ± std over seeds; dots: seeds)")
+    ax.set_xlim(left=0)
+    if references:
+        ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(title or metric)
+    return save_figure(fig, output, dpi=120)
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("rows", nargs="+", metavar="NAME=FOLDER", help="a variant and its run folder")
+    parser.add_argument("--metric", default="eval_return", help="a key of done.json (default: eval_return)")
+    parser.add_argument(
+        "--reference",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a reference value drawn as a dashed line (repeatable)",
+    )
+    parser.add_argument("--out", default="comparison.png", help="the bar chart (PNG)")
+    parser.add_argument("--table", default=None, help="also write the Markdown table here")
+    parser.add_argument("--title", default="")
+    args = parser.parse_args(argv)
+    try:
+        rows = [load_row(*parse_assignment(text)) for text in args.rows]
+        references = [(name, float(value)) for name, value in map(parse_assignment, args.reference)]
+        text = table(rows, args.metric, references)
+    except (ValueError, FileNotFoundError) as error:
+        parser.error(str(error))
+    print(text, end="", flush=True)
+    if args.table:
+        Path(args.table).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.table).write_text(text)
+    figure = plot(rows, args.metric, args.out, references, args.title)
+    print(f"wrote {figure}", flush=True)
+    return {"rows": rows, "table": text, "figure": figure}
+
+
+if __name__ == "__main__":
+    main()
