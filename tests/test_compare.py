@@ -100,6 +100,14 @@ def test_bad_input_is_refused(ablation, tmp_path, capsys):
     assert not (tmp_path / "x.png").exists()
 
 
+def test_broken_done_file_names_its_path(tmp_path):
+    write_run(tmp_path, 0, 1.0)
+    done = tmp_path / "drq-pointnet" / "seed_0" / "done.json"
+    done.write_text("{")
+    with pytest.raises(ValueError, match=r"seed_0/done\.json is not valid JSON"):
+        load_row("broken", tmp_path)
+
+
 def test_duplicate_seed_is_refused(tmp_path):
     write_run(tmp_path / "a", 0, 1.0)
     write_run(tmp_path / "b", 0, 1.1)

@@ -59,6 +59,13 @@ def parse_assignment(text: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON: {error}") from error
+
+
 def load_row(name: str, folder: str | Path) -> Row:
     """The seeds under ``folder``; a clear error for a folder without finished runs, or with runs of two
     agents or budgets."""
@@ -70,9 +77,9 @@ def load_row(name: str, folder: str | Path) -> Row:
         raise FileNotFoundError(f"{name!r}: no finished run ({DONE}) under {folder}")
     results, overrides = [], []
     for path in paths:
-        results.append({**json.loads(path.read_text()), "path": str(path.parent)})
+        results.append({**_read_json(path), "path": str(path.parent)})
         config = path.with_name("config.json")
-        agent = json.loads(config.read_text()).get("agent", {}) if config.exists() else {}
+        agent = _read_json(config).get("agent", {}) if config.exists() else {}
         overrides.append(agent.get("overrides", {}))
     kinds = {(r.get("label"), r.get("timesteps")) for r in results}
     if len(kinds) > 1:
