@@ -149,7 +149,9 @@ def plot(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 0.5 * len(rows) + 1.6))
+    label_width = 0.075 * max(len(row.name) for row in rows)  # inches for the longest row name
+    fig, ax = plt.subplots(figsize=(6 + label_width, 0.5 * len(rows) + 1.6))
+    largest = max(max(row.values(metric)) for row in rows)
     y = np.arange(len(rows))[::-1]
     for yi, row in zip(y, rows, strict=True):
         values = row.values(metric)
@@ -169,7 +171,7 @@ def plot(
         ax.axvline(value, ls="--", color=color, label=f"{name}: {value:.2f}")
     ax.set_yticks(y, [row.name for row in rows])
     ax.set_xlabel(f"{metric} (mean ± std over seeds; dots: seeds)")
-    ax.set_xlim(left=0)
+    ax.set_xlim(0, 1.15 * max([largest, *(value for _, value in references)]))  # room for the labels
     if references:
         ax.legend(fontsize=8, loc="lower right")
     ax.set_title(title or metric)
