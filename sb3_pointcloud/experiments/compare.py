@@ -151,10 +151,9 @@ def plot(
 
     label_width = 0.075 * max(len(row.name) for row in rows)  # inches for the longest row name
     fig, ax = plt.subplots(figsize=(6 + label_width, 0.5 * len(rows) + 1.6))
-    largest = max(max(row.values(metric)) for row in rows)
+    per_row = [row.values(metric) for row in rows]
     y = np.arange(len(rows))[::-1]
-    for yi, row in zip(y, rows, strict=True):
-        values = row.values(metric)
+    for yi, values in zip(y, per_row, strict=True):
         ax.barh(yi, np.mean(values), xerr=np.std(values), color="tab:blue", alpha=0.45, capsize=3)
         ax.plot(values, np.full(len(values), yi), "o", color="tab:blue", ms=4)
         right = max(np.mean(values) + np.std(values), max(values))  # the label right of bar and dots
@@ -171,6 +170,7 @@ def plot(
         ax.axvline(value, ls="--", color=color, label=f"{name}: {value:.2f}")
     ax.set_yticks(y, [row.name for row in rows])
     ax.set_xlabel(f"{metric} (mean ± std over seeds; dots: seeds)")
+    largest = max(max(values) for values in per_row)
     ax.set_xlim(0, 1.15 * max([largest, *(value for _, value in references)]))  # room for the labels
     if references:
         ax.legend(fontsize=8, loc="lower right")
