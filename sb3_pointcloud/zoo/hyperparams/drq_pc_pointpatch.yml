@@ -8,6 +8,8 @@
 #     --conf-file zoo_hyperparams/drq_pc_pointpatch.yml
 
 # The velocity task: 2 frames, 16 patches of 16 points per frame, attention across the frames
+# (1.42 +- 0.16 m after 1e4 steps, 3 seeds). For more precision in the same env steps, at ~3x the wall time:
+# batch_size: 16 with gradient_steps: 4 gave 0.90 +- 0.08 m (docs/results.md, "The batch size"); 8 updates no more.
 sb3_pointcloud/MovingReacher3D-v0: &moving_reacher3d
   env_kwargs:
     obs_mode: pointcloud
