@@ -291,7 +291,28 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
         "pointnet_late": {1, 2, 3},
         "pointnet_motion": {1, 2, 3},
         "pointpatch_st": {1, 2, 3},
+        None: {1, 2, 3},  # DrQ on the true state
     }
+    # the state references learn with the point agents' RL settings: only the policy and augmentation differ
+    by_label = {a.label: a for a in exp.agents}
+    for state_label, point_label in [
+        ("DrQ state 2 frames", "DrQ PointNet one-hot 2 frames"),
+        ("Reacher3D DrQ state", "DrQ PointNet"),
+    ]:
+        (state_hp, state_settings, _), (point_hp, point_settings, _) = (
+            agent_hyperparams(by_label[label]) for label in (state_label, point_label)
+        )
+        assert state_hp["policy"] == "MlpPolicy" and state_hp["augmentations"] is None
+        assert state_hp["policy_kwargs"]["net_arch"] == point_hp["policy_kwargs"]["net_arch"]
+        different = {"policy", "policy_kwargs", "augmentations"}
+        assert {k: v for k, v in state_hp.items() if k not in different} == {
+            k: v for k, v in point_hp.items() if k not in different
+        }
+        assert state_settings["n_timesteps"] == point_settings["n_timesteps"]
+        env = make_env(by_label[state_label].env_id, state_settings["env_kwargs"])
+        frames = state_settings["env_kwargs"].get("frame_stack", 1)
+        assert env.observation_space.shape == (8 * frames,)
+        env.close()
     assert "sb3_pointcloud.envs.moving_reacher3d:reference_returns" == exp.extra["reference_returns"]
     # the multi-step task builds (cartpole-balance is not a registered id) and stacks 3 frames
     cartpole = {a.label: a for a in EXPERIMENTS["temporal-cartpole-balance"].agents}

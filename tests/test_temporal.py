@@ -186,7 +186,8 @@ def test_temporal_figure_and_gains_table(tmp_path, capsys):
     rows = {}
     for agent in EXPERIMENTS["temporal"].agents:
         k = agent.env_kwargs.get("frame_stack", 1)
-        rows[agent.label] = {"eval_distance": [5.0 / k, 5.0 / k + 0.2]}
+        offset = 0.5 if "state" in agent.label else 0.0  # a row of its own, not one-hot PointNet's
+        rows[agent.label] = {"eval_distance": [5.0 / k + offset, 5.0 / k + offset + 0.2]}
     summary = {
         "rows": rows,
         "references": {"random policy": -21.0, "best single-frame policy": -4.1, "oracle": 0},
@@ -196,7 +197,8 @@ def test_temporal_figure_and_gains_table(tmp_path, capsys):
     out = capsys.readouterr().out
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     # every encoder's row: 5.1 m with 1 frame, 2.6 m with 2, a gain of 2.50 m
-    assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 5 and out.count("| 2.50 |") == 5
+    assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 5 and out.count("| 2.50 |") == 6
+    assert "| true state (MLP, the reference) | 5.60 ± 0.10 | 3.10 ± 0.10 |" in out
 
 
 def test_chase_figure_reads_the_mean_distance_per_step(tmp_path, capsys):

@@ -170,6 +170,33 @@ def temporal_encoder_overrides(encoder: str, features_dim: int = 128) -> dict[st
     return dict(policy_kwargs=policy_kwargs)
 
 
+#: The state reference's sizes: DrQ's MLP on the true state (a string, so that it replaces the zoo entry's
+#: PointNet ``policy_kwargs`` instead of merging into them), no augmentation, the same heads and RL settings
+TEMPORAL_STATE_OVERRIDES: dict[str, Any] = dict(
+    policy="MlpPolicy",
+    augmentations=None,
+    policy_kwargs="dict(net_arch={}, log_std_bounds=(-10.0, 2.0))".format(
+        REACHER3D_CPU_OVERRIDES["policy_kwargs"]["net_arch"]
+    ),
+)
+
+
+def temporal_state_agent(label: str, frame_stack: int | None = None) -> AgentConfig:
+    """DrQ on the true state (``k x [x0, r0, x1_t, r1]``) of MovingReacher3D (``frame_stack=k``) or of the
+    static Reacher3D (``None``), with the point agents' RL settings: what any encoder of these observations
+    could at best give the same learner (the clouds carry the state to a few centimetres,
+    ``benchmarks/geometric_floor.py``)."""
+    env_kwargs: dict[str, Any] = {"obs_mode": "state"}
+    if frame_stack is not None:
+        env_kwargs["frame_stack"] = frame_stack
+    # drq.yml's Reacher3D entry: the same RL settings as drq_pc.yml's, and no point-cloud env kwargs
+    agent = reacher3d_agent(label, "rgb", augment=False, overrides=TEMPORAL_STATE_OVERRIDES)
+    agent.env_kwargs = {**agent.env_kwargs, **env_kwargs}
+    agent.env_id = MOVING_REACHER3D_ID if frame_stack is not None else reacher3d_env_id()
+    agent.hyperparams_key = reacher3d_env_id("rgb")
+    return agent
+
+
 def _temporal_agents() -> list[AgentConfig]:
     """DrQ on MovingReacher3D: the RGB-D CNN (channel stacking) and each point-cloud encoder with 1 to 3
     frames, then the new encoders on the original (static, 1-frame) Reacher3D beside ``DrQ PointNet`` of the
@@ -187,7 +214,10 @@ def _temporal_agents() -> list[AgentConfig]:
             agent = reacher3d_agent(label, "pointcloud", augment=True, overrides=overrides, frame_stack=k)
             agent.env_id, agent.hyperparams_key = MOVING_REACHER3D_ID, reacher3d_env_id()
             agents.append(agent)
+    for k in TEMPORAL_FRAMES:
+        agents.append(temporal_state_agent(f"DrQ state {frames_label(k)}", frame_stack=k))
     agents.append(DRQ_POINTNET)  # one-hot PointNet on Reacher3D, the agent of the reacher3d experiment
+    agents.append(temporal_state_agent("Reacher3D DrQ state"))
     for name, encoder in list(TEMPORAL_ENCODERS.items())[1:]:
         overrides = temporal_encoder_overrides(encoder)
         agents.append(

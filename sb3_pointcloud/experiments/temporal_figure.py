@@ -26,11 +26,14 @@ ENCODER_NAMES = {
     "pointnet": "PointNet one-hot (paper)",
     "pointnet_late": "PointNet late fusion",
     "pointnet_motion": "PointNet motion",
+    "state": "true state (MLP, the reference)",
 }
 
 
 def _encoder(agent: AgentConfig) -> str:
     hp, _, _ = agent_hyperparams(agent)
+    if hp["policy"] == "MlpPolicy":
+        return "state"
     return str(hp["policy_kwargs"].get("features_extractor_class", "pointnet"))
 
 
