@@ -12,6 +12,12 @@ over a held-out sixth of the clouds is printed every third of the run. The bandi
 distance left, so an encoder whose offset RMSE is ``r`` metres lets a perfect actor end ~``r`` from the
 target.
 
+``--frames K`` (K >= 2) probes MovingReacher3D instead, with K stacked frames, as issue 25's task asks: the
+label is the last seen target's offset from the agent *and* the target's velocity (6 numbers), and what is
+printed is the test RMSE of their sum, the goal's offset ``goal - agent`` that the bandit's best action
+moves by, then of the velocity alone (which no single frame holds). The encoders are one-hot PointNet and
+PointPatch ST with the temporal experiment's kwargs.
+
 ``--critic`` probes what DrQ's critic learns instead: the encoder and a Q head (features and action ->
 256 -> 256 -> 1) regress the bandit's reward ``-||offset - 20 a||`` of uniform random actions (the episode
 ends after one step, so that reward is the critic's TD target), and what is printed is the distance left by
@@ -32,6 +38,7 @@ import numpy as np
 import torch as th
 
 from sb3_pointcloud.common.extractors import get_extractor_class
+from sb3_pointcloud.envs.moving_reacher3d import make_moving_reacher3d
 from sb3_pointcloud.envs.reacher3d import make_reacher3d
 from sb3_pointcloud.experiments.configs import REACHER3D_CPU_ENV_KWARGS, TEMPORAL_ENCODER_KWARGS
 
@@ -44,14 +51,28 @@ ENCODERS = {
 }
 
 
-def offsets_dataset(samples: int) -> tuple[th.Tensor, th.Tensor, np.ndarray]:
-    """Clouds ``(S, 128, 6)``, offsets ``target - agent`` ``(S, 3)`` in metres, distinct points per cloud."""
-    env = make_reacher3d("pointcloud", **REACHER3D_CPU_ENV_KWARGS)
+def make_env(frames: int | None) -> Any:
+    """Reacher3D (``frames=None``) or MovingReacher3D with ``frames`` stacked, the experiments' CPU camera."""
+    if frames is None:
+        return make_reacher3d("pointcloud", **REACHER3D_CPU_ENV_KWARGS)
+    return make_moving_reacher3d("pointcloud", frame_stack=frames, **REACHER3D_CPU_ENV_KWARGS)
+
+
+def offsets_dataset(samples: int, frames: int | None = None) -> tuple[th.Tensor, th.Tensor, np.ndarray]:
+    """Clouds ``(S, N, C)``, labels in metres and the distinct points per cloud. Reacher3D: ``target - agent``
+    ``(S, 3)``; MovingReacher3D: ``[last seen target - agent, velocity]`` ``(S, 6)``, whose two halves sum
+    to ``goal - agent``."""
+    env = make_env(frames)
     clouds, offsets = [], []
     for seed in range(samples):
         obs, _ = env.reset(seed=seed)
         clouds.append(obs)
-        offsets.append(env.unwrapped.target_pos - env.unwrapped.agent_pos)
+        task = env.unwrapped
+        if frames is None:
+            offsets.append(task.target_pos - task.agent_pos)
+        else:
+            last_seen = task.seen_target_positions()[-1]
+            offsets.append(np.concatenate([last_seen - task.agent_pos, task.goal - last_seen]))
     env.close()
     distinct = np.array([len(np.unique(c, axis=0)) for c in clouds])
     return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(offsets, np.float32)), distinct
@@ -61,12 +82,12 @@ def fit(
     name: str,
     make_head: Callable[[], th.nn.Module],
     loss: Callable[[th.nn.Module, th.nn.Module, th.Tensor, th.Generator], th.Tensor],
-    evaluate: Callable[[th.nn.Module, th.nn.Module, int], float],
+    evaluate: Callable[[th.nn.Module, th.nn.Module, int], Any],
     clouds: th.Tensor,
     steps: int,
     lr: float,
     space: Any,
-) -> list[float]:
+) -> list[Any]:
     """Train encoder ``name`` (its experiment kwargs, 128 features) and ``make_head()`` with Adam, batch 32
     of the training clouds (all but the first sixth) per step; ``evaluate(encoder, head, n_test)`` on the
     held-out first sixth after each third of ``steps``."""
@@ -89,19 +110,26 @@ def fit(
     return curve
 
 
-def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space: Any) -> list[float]:
-    """Test RMSE (m) of the offset after each third of ``steps`` supervised steps."""
+def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space: Any) -> list[Any]:
+    """Test RMSE (m) of the offset after each third of ``steps`` supervised steps (MovingReacher3D: of the
+    goal's offset and of the velocity)."""
     scale = 10.0  # offsets are up to 15 m: regress them in units of 10 m
 
     def make_head() -> th.nn.Module:
-        return th.nn.Sequential(th.nn.ReLU(), th.nn.Linear(128, 256), th.nn.ReLU(), th.nn.Linear(256, 3))
+        return th.nn.Sequential(
+            th.nn.ReLU(), th.nn.Linear(128, 256), th.nn.ReLU(), th.nn.Linear(256, offsets.shape[1])
+        )
 
     def loss(encoder: th.nn.Module, head: th.nn.Module, batch: th.Tensor, _: th.Generator) -> th.Tensor:
         return (head(encoder(clouds[batch])) - offsets[batch] / scale).square().mean()
 
-    def rmse(encoder: th.nn.Module, head: th.nn.Module, n_test: int) -> float:
+    def rmse(encoder: th.nn.Module, head: th.nn.Module, n_test: int) -> float | tuple[float, float]:
         error = head(encoder(clouds[:n_test])) * scale - offsets[:n_test]
-        return float(error.square().sum(dim=-1).mean().sqrt())
+        if error.shape[1] == 3:
+            return float(error.square().sum(dim=-1).mean().sqrt())
+        # MovingReacher3D: the goal's offset (the two halves summed), then the velocity alone
+        goal, velocity = error[:, :3] + error[:, 3:], error[:, 3:]
+        return tuple(float(e.square().sum(dim=-1).mean().sqrt()) for e in (goal, velocity))  # type: ignore[return-value]
 
     return fit(name, make_head, loss, rmse, clouds, steps, lr, space)
 
@@ -149,14 +177,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--critic", action="store_true", help="probe a Q head on random actions instead")
+    parser.add_argument(
+        "--frames", type=int, default=None, help="MovingReacher3D with this many frames (>= 2) instead"
+    )
     args = parser.parse_args(argv)
+    if args.frames is not None and (args.frames < 2 or args.critic):
+        parser.error("--frames needs at least 2 frames (one holds no velocity) and excludes --critic")
     th.set_num_threads(args.threads)
-    clouds, offsets, distinct = offsets_dataset(args.samples)
-    space = make_reacher3d("pointcloud", **REACHER3D_CPU_ENV_KWARGS).observation_space
+    clouds, offsets, distinct = offsets_dataset(args.samples, args.frames)
+    env = make_env(args.frames)
+    space = env.observation_space
+    env.close()
+    task = "Reacher3D offsets" if args.frames is None else f"MovingReacher3D, {args.frames} frames"
+    what = "test RMSE (m)" if args.frames is None else "test RMSE (m) of the goal's offset / of the velocity"
     print(
-        f"Reacher3D offsets, {args.samples} clouds (distinct points per cloud: median "
+        f"{task}, {args.samples} clouds (distinct points per cloud: median "
         f"{np.median(distinct):.0f}, min {distinct.min()}), {args.steps} steps at lr {args.lr:g}, "
-        + ("distance left by the critic's best action (m)" if args.critic else "test RMSE (m)")
+        + ("distance left by the critic's best action (m)" if args.critic else what)
         + " after each third:",
         flush=True,
     )
@@ -164,7 +201,9 @@ def main(argv: list[str] | None = None) -> None:
         start = time.perf_counter()
         run = probe_critic if args.critic else probe
         rmse = run(name, clouds, offsets, args.steps, args.lr, space)
-        curve = " ".join(f"{v:5.2f}" for v in rmse)
+        curve = " ".join(
+            " / ".join(f"{x:4.2f}" for x in v) if isinstance(v, tuple) else f"{v:5.2f}" for v in rmse
+        )
         print(f"  {name:<16}{curve}   ({time.perf_counter() - start:.0f} s)", flush=True)
 
 

@@ -10,17 +10,21 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("critic", [False, True])
-def test_encoder_probe_prints_a_curve_per_encoder(critic):
+@pytest.mark.parametrize("mode", ["offset", "critic", "moving"])
+def test_encoder_probe_prints_a_curve_per_encoder(mode):
+    critic = mode == "critic"
     cmd = [sys.executable, "benchmarks/encoder_probe.py", "--samples", "24", "--steps", "3"]
-    cmd += ["--critic"] if critic else []
+    cmd += {"offset": [], "critic": ["--critic"], "moving": ["--frames", "2"]}[mode]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300, check=True)
     lines = run.stdout.splitlines()
-    assert lines[0].startswith("Reacher3D offsets, 24 clouds (distinct points per cloud: median"), run.stdout
+    task = "MovingReacher3D, 2 frames" if mode == "moving" else "Reacher3D offsets"
+    assert lines[0].startswith(f"{task}, 24 clouds (distinct points per cloud: median"), run.stdout
     assert ("critic's best action" in lines[0]) == critic, lines[0]
-    rows = {line.split()[0]: line.split() for line in lines[1:]}
+    rows = {line.split()[0]: line.split("(")[0].split()[1:] for line in lines[1:]}
     assert set(rows) == {"pointnet", "pointpatch_st"}, run.stdout
     for row in rows.values():
-        rmse = [float(v) for v in row[1:4]]
+        # three thirds; MovingReacher3D: "goal / velocity" each
+        rmse = [float(v) for v in row if v != "/"]
+        assert len(rmse) == (6 if mode == "moving" else 3), row
         assert all(0 < v < 60 for v in rmse), row  # metres: offsets are 5-15 m long, actions move <= 35 m
