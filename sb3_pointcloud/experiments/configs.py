@@ -630,7 +630,7 @@ def _experiments() -> dict[str, ExperimentConfig]:
             description="The paper's open problem (multi-frame stacking): 1 to 3 frames of a moving target"
             " (MovingReacher3D) for the RGB-D CNN, one-hot PointNet and three new temporal "
             "encoders (late fusion, motion features, spatio-temporal point patches); the new encoders "
-            "also on the static Reacher3D.",
+            "also on the static Reacher3D; DrQ on the true state of both as the learner's reference.",
             agents=_temporal_agents(),
             timesteps=REACHER3D_TIMESTEPS,
             extra=dict(
