@@ -58,10 +58,10 @@ def make_env(frames: int | None) -> Any:
     return make_moving_reacher3d("pointcloud", frame_stack=frames, **REACHER3D_CPU_ENV_KWARGS)
 
 
-def offsets_dataset(samples: int, frames: int | None = None) -> tuple[th.Tensor, th.Tensor, np.ndarray]:
-    """Clouds ``(S, N, C)``, labels in metres and the distinct points per cloud. Reacher3D: ``target - agent``
-    ``(S, 3)``; MovingReacher3D: ``[last seen target - agent, velocity]`` ``(S, 6)``, whose two halves sum
-    to ``goal - agent``."""
+def offsets_dataset(samples: int, frames: int | None = None) -> tuple[th.Tensor, th.Tensor, np.ndarray, Any]:
+    """Clouds ``(S, N, C)``, labels in metres, the distinct points per cloud and the observation space.
+    Reacher3D: ``target - agent`` ``(S, 3)``; MovingReacher3D: ``[last seen target - agent, velocity]``
+    ``(S, 6)``, whose two halves sum to ``goal - agent``."""
     env = make_env(frames)
     clouds, offsets = [], []
     for seed in range(samples):
@@ -73,9 +73,15 @@ def offsets_dataset(samples: int, frames: int | None = None) -> tuple[th.Tensor,
         else:
             last_seen = task.seen_target_positions()[-1]
             offsets.append(np.concatenate([last_seen - task.agent_pos, task.goal - last_seen]))
+    space = env.observation_space
     env.close()
     distinct = np.array([len(np.unique(c, axis=0)) for c in clouds])
-    return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(offsets, np.float32)), distinct
+    return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(offsets, np.float32)), distinct, space
+
+
+def rms_norm(error: th.Tensor) -> float:
+    """Root mean square of the rows' Euclidean norms (metres)."""
+    return float(error.square().sum(dim=-1).mean().sqrt())
 
 
 def fit(
@@ -126,10 +132,9 @@ def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: floa
     def rmse(encoder: th.nn.Module, head: th.nn.Module, n_test: int) -> float | tuple[float, float]:
         error = head(encoder(clouds[:n_test])) * scale - offsets[:n_test]
         if error.shape[1] == 3:
-            return float(error.square().sum(dim=-1).mean().sqrt())
+            return rms_norm(error)
         # MovingReacher3D: the goal's offset (the two halves summed), then the velocity alone
-        goal, velocity = error[:, :3] + error[:, 3:], error[:, 3:]
-        return tuple(float(e.square().sum(dim=-1).mean().sqrt()) for e in (goal, velocity))  # type: ignore[return-value]
+        return rms_norm(error[:, :3] + error[:, 3:]), rms_norm(error[:, 3:])
 
     return fit(name, make_head, loss, rmse, clouds, steps, lr, space)
 
@@ -184,10 +189,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.frames is not None and (args.frames < 2 or args.critic):
         parser.error("--frames needs at least 2 frames (one holds no velocity) and excludes --critic")
     th.set_num_threads(args.threads)
-    clouds, offsets, distinct = offsets_dataset(args.samples, args.frames)
-    env = make_env(args.frames)
-    space = env.observation_space
-    env.close()
+    clouds, offsets, distinct, space = offsets_dataset(args.samples, args.frames)
     task = "Reacher3D offsets" if args.frames is None else f"MovingReacher3D, {args.frames} frames"
     what = "test RMSE (m)" if args.frames is None else "test RMSE (m) of the goal's offset / of the velocity"
     print(

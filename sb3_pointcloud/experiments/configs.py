@@ -170,22 +170,26 @@ def temporal_encoder_overrides(encoder: str, features_dim: int = 128) -> dict[st
     return dict(policy_kwargs=policy_kwargs)
 
 
-#: The state reference's sizes: DrQ's MLP on the true state (a string, so that it replaces the zoo entry's
-#: PointNet ``policy_kwargs`` instead of merging into them), no augmentation, the same heads and RL settings
-TEMPORAL_STATE_OVERRIDES: dict[str, Any] = dict(
-    policy="MlpPolicy",
-    augmentations=None,
-    policy_kwargs="dict(net_arch={}, log_std_bounds=(-10.0, 2.0))".format(
-        REACHER3D_CPU_OVERRIDES["policy_kwargs"]["net_arch"]
-    ),
-)
+def state_reference_overrides(net_arch: list[int]) -> dict[str, Any]:
+    """A state reference agent's overrides: DrQ's ``MlpPolicy`` with heads ``net_arch`` (a ``policy_kwargs``
+    string, so that it replaces the zoo entry's encoder ``policy_kwargs`` instead of merging into them), no
+    augmentation."""
+    return dict(
+        policy="MlpPolicy",
+        augmentations=None,
+        policy_kwargs=f"dict(net_arch={net_arch}, log_std_bounds=(-10.0, 2.0))",
+    )
+
+
+#: The temporal state reference's: the Reacher3D point agents' heads and RL settings
+TEMPORAL_STATE_OVERRIDES = state_reference_overrides(REACHER3D_CPU_OVERRIDES["policy_kwargs"]["net_arch"])
 
 
 def temporal_state_agent(label: str, frame_stack: int | None = None) -> AgentConfig:
     """DrQ on the true state (``k x [x0, r0, x1_t, r1]``) of MovingReacher3D (``frame_stack=k``) or of the
-    static Reacher3D (``None``), with the point agents' RL settings: what any encoder of these observations
-    could at best give the same learner (the clouds carry the state to a few centimetres,
-    ``benchmarks/geometric_floor.py``)."""
+    static Reacher3D (``None``), with the point agents' RL settings: the learner's reference with perfect
+    information (the clouds carry the state to a few centimetres, ``benchmarks/geometric_floor.py``), not a
+    strict ceiling (a learned representation may train faster than the raw metres)."""
     env_kwargs: dict[str, Any] = {"obs_mode": "state"}
     if frame_stack is not None:
         env_kwargs["frame_stack"] = frame_stack
@@ -457,11 +461,7 @@ PLANET100K_CNN_OVERRIDES: dict[str, Any] = {
 #: entry's CNN ``policy_kwargs`` instead of merging into them), no augmentation
 PLANET100K_STATE_OVERRIDES: dict[str, Any] = {
     **{k: v for k, v in PLANET100K_CNN_OVERRIDES.items() if k != "policy_kwargs"},
-    "policy": "MlpPolicy",
-    "augmentations": None,
-    "policy_kwargs": "dict(net_arch={}, log_std_bounds=(-10.0, 2.0))".format(
-        PLANET100K_CNN_OVERRIDES["policy_kwargs"]["net_arch"]
-    ),
+    **state_reference_overrides(PLANET100K_CNN_OVERRIDES["policy_kwargs"]["net_arch"]),
 }
 
 
