@@ -1,15 +1,24 @@
-"""The main job: train a point-cloud DrQ agent on Reacher3D, plot its learning curve, compare with random.
+"""The main job: train a point-cloud DrQ agent on Reacher3D, plot its learning curve, compare it with
+doing nothing and with a random policy.
 
 ``python -m sb3_pointcloud.main`` (what ``bash scripts/main.sh`` runs) trains DrQ with a PointNet
 encoder on the paper's 3D Reacher bandit (https://arxiv.org/abs/2306.06799, Sec. 3.1) from 128-point
 clouds, with a progress bar and TensorBoard logs, then saves the model, a PNG learning curve and prints
-the final mean distance to the target next to a random policy's.
+the final mean distance to the target next to doing nothing's (the zero action: the mean start distance,
+about 10.7 m) and a random policy's (about 22 m: random moves of up to 20 m overshoot, so doing nothing is
+the reference to beat).
+
+Budget and sizes (chosen by measurement, docs/results/main_job.md): 3000 steps at the experiments' CPU
+sizes (batch 32, 256 x 256 actor / critic MLPs, a 42 x 42 camera; the paper's PointNet [32, 64, 128] ->
+128, warm-up 300, buffer 10k, lr 1e-3, K = M = 2 and the 3D shift). ``--paper-sizes`` trains at the
+paper's sizes instead (batch 128, 1024 x 1024 MLPs, 84 x 84), which learn less per minute on a CPU.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +28,7 @@ from stable_baselines3.common.monitor import Monitor
 
 import sb3_pointcloud  # noqa: F401  (registers envs and policies)
 from sb3_pointcloud.common.plotting import plot_learning_curves
+from sb3_pointcloud.common.reference_policies import RandomPolicy, ZeroActionPolicy
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.envs.ids import REACHER3D_ID, reacher3d_env_id
 from sb3_pointcloud.experiments.hyperparams import zoo_entry, zoo_eval
@@ -60,23 +70,47 @@ def reacher3d_hyperparams(obs_mode: str) -> tuple[str, str, dict[str, Any]]:
     return label, policy, hyperparams
 
 
+#: The main job's CPU sizes (the experiments' Reacher3D sizes, sb3_pointcloud.experiments.configs), over the
+#: zoo entry's paper values; ``--paper-sizes`` keeps the paper's
+CPU_SIZES: dict[str, Any] = {"batch_size": 32, "net_arch": [256, 256], "image_size": 42}
+PAPER_SIZES: dict[str, Any] = {"batch_size": 128, "net_arch": [1024, 1024], "image_size": 84}
+#: The main job's budget: 3000 steps (one-step episodes) reach about a fifth of doing nothing's distance at
+#: the CPU sizes in about 2-3 minutes on a 2-core CPU (docs/results/main_job.md)
+DEFAULT_TIMESTEPS = 3000
+
+
 def evaluate_distance(model, env: gym.Env, episodes: int, seed: int) -> float:
-    """Mean final distance to the target over ``episodes`` one-step episodes (``model=None``: random)."""
+    """Mean final distance to the target over ``episodes`` one-step episodes, acting deterministically.
+
+    ``model``: a trained model, any object with ``predict(obs, deterministic)`` (e.g.
+    :class:`~sb3_pointcloud.common.reference_policies.ZeroActionPolicy`, doing nothing), or ``None`` for
+    uniformly random actions (seeded by ``seed``)."""
+    policy = RandomPolicy(env, seed) if model is None else model
     distances = []
-    env.action_space.seed(seed)
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
-        action = env.action_space.sample() if model is None else model.predict(obs, deterministic=True)[0]
+        action = policy.predict(obs, deterministic=True)[0]
         _, _, _, _, info = env.step(action)
         distances.append(info["distance"])
     return float(np.mean(distances))
+
+
+def reference_distances(env: gym.Env, episodes: int, seed: int) -> dict[str, float]:
+    """Mean final distances of doing nothing (``"do_nothing"``, the mean start distance) and of a random
+    policy (``"random"``) on the same episodes as :func:`evaluate_distance` with ``seed``."""
+    return {
+        "do_nothing": evaluate_distance(ZeroActionPolicy(env), env, episodes, seed),
+        "random": evaluate_distance(None, env, episodes, seed),
+    }
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--timesteps", type=int, default=2000, help="environment steps (= episodes)")
+    parser.add_argument(
+        "--timesteps", type=int, default=DEFAULT_TIMESTEPS, help="environment steps (= episodes)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=200)
     parser.add_argument("--output", type=Path, default=Path("outputs/main"), help="where results go")
@@ -84,17 +118,30 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--no-progress-bar", action="store_true")
     parser.add_argument("--learning-starts", type=int, default=None, help="override the paper's 300")
     parser.add_argument(
+        "--paper-sizes",
+        action="store_true",
+        help="the paper's batch 128, 1024 x 1024 MLPs and 84 x 84 camera instead of the CPU sizes "
+        "(batch 32, 256 x 256, 42 x 42)",
+    )
+    parser.add_argument("--batch-size", type=int, default=None, help="override the sizes' batch")
+    parser.add_argument(
         "--net-arch", type=int, nargs="+", default=None, help="actor/critic hidden sizes (DrQ: 1024 1024)"
     )
+    parser.add_argument("--image-size", type=int, default=None, help="camera side in pixels")
     args = parser.parse_args(argv)
 
     args.output.mkdir(parents=True, exist_ok=True)
     agent, policy, hyperparams = reacher3d_hyperparams(args.obs_mode)
-    if args.net_arch is not None:
-        hyperparams["policy_kwargs"]["net_arch"] = args.net_arch
+    sizes = dict(PAPER_SIZES if args.paper_sizes else CPU_SIZES)
+    for key in sizes:
+        if getattr(args, key) is not None:
+            sizes[key] = getattr(args, key)
+    hyperparams["batch_size"] = sizes["batch_size"]
+    hyperparams["policy_kwargs"]["net_arch"] = sizes["net_arch"]
     if args.learning_starts is not None:
         hyperparams["learning_starts"] = args.learning_starts
-    env = Monitor(gym.make(REACHER3D_ID, obs_mode=args.obs_mode), str(args.output / "train"))
+    env_kwargs = {"obs_mode": args.obs_mode, "image_size": sizes["image_size"]}
+    env = Monitor(gym.make(REACHER3D_ID, **env_kwargs), str(args.output / "train"))
     model = DrQ(
         policy,
         env,
@@ -103,31 +150,46 @@ def main(argv: list[str] | None = None) -> dict:
         verbose=0,
         **hyperparams,
     )
+    start = time.perf_counter()
     model.learn(args.timesteps, progress_bar=not args.no_progress_bar, tb_log_name=f"drq_{args.obs_mode}")
+    train_minutes = (time.perf_counter() - start) / 60
     model.save(args.output / "drq_reacher3d")
 
-    eval_env = gym.make(REACHER3D_ID, obs_mode=args.obs_mode)
+    eval_env = gym.make(REACHER3D_ID, **env_kwargs)
     trained = evaluate_distance(model, eval_env, args.eval_episodes, seed=10_000)
-    random = evaluate_distance(None, eval_env, args.eval_episodes, seed=10_000)
+    references = reference_distances(eval_env, args.eval_episodes, seed=10_000)
     figure = plot_learning_curves(
         {agent: [args.output / "train.monitor.csv"]},
         args.output / "learning_curve.png",
         title=f"Reacher3D ({args.obs_mode}): episode return = -distance",
         smoothing=100,
-        references={"random policy": -random},
+        references={
+            "do nothing (zero action)": -references["do_nothing"],
+            "random policy": -references["random"],
+        },
     )
     summary = {
         "timesteps": args.timesteps,
+        "seed": args.seed,
+        "sizes": sizes,
+        "train_minutes": train_minutes,
         "final_mean_distance": trained,
-        "random_policy_mean_distance": random,
+        "do_nothing_mean_distance": references["do_nothing"],
+        "random_policy_mean_distance": references["random"],
+        "fraction_of_do_nothing": trained / references["do_nothing"],
         "model": str(args.output / "drq_reacher3d.zip"),
         "learning_curve": str(figure),
         "tensorboard": str(args.output / "tensorboard"),
     }
     (args.output / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"\nReacher3D after {args.timesteps} steps ({args.eval_episodes} evaluation episodes):")
-    print(f"  {agent} mean final distance: {trained:6.2f}")
-    print(f"  random policy mean final distance: {random:6.2f}")
+    episodes = f"{args.eval_episodes} evaluation episodes"
+    print(f"\nReacher3D after {args.timesteps} steps ({train_minutes:.1f} min of training; {episodes}):")
+    print(
+        f"  {agent} mean final distance: {trained:6.2f} m "
+        f"({100 * summary['fraction_of_do_nothing']:.0f}% of doing nothing's)"
+    )
+    print(f"  do nothing (zero action, the start distance): {references['do_nothing']:6.2f} m")
+    print(f"  random policy: {references['random']:6.2f} m")
     print(f"  learning curve: {figure}\n  model: {summary['model']}\n  TensorBoard: {summary['tensorboard']}")
     return summary
 

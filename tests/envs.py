@@ -192,3 +192,16 @@ def load_benchmark(name: str) -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def projection_loss(features):
+    """A scalar with a gradient through LayerNorm'd features: their sum against a fixed random projection.
+
+    ``features.sum()`` and ``features.square().sum()`` are constants of a LayerNorm output (0 and its width,
+    up to eps), so gradient tests built on them compare or check gradients that are zero upstream of the
+    last LayerNorm."""
+    import torch as th
+
+    generator = th.Generator().manual_seed(12345)
+    weights = th.randn(features.shape[-1], generator=generator, dtype=th.float64)
+    return (features * weights.to(features.device, features.dtype)).sum()

@@ -84,12 +84,14 @@ def test_extractor_by_name():
 
 
 @pytest.mark.parametrize("name,kind", SUPPORTED)
-def test_learns_a_tiny_budget(name, kind):
+def test_smoke_run_updates_the_parameters(name, kind):
+    """A smoke run: an optimizer step moved a trainable parameter. Buffers do not count (CrossQ's
+    BatchRenorm statistics change in a forward pass alone, without any optimizer step)."""
     model = make(name, kind)
-    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    before = {k: v.detach().clone() for k, v in model.policy.named_parameters()}
     model.learn(total_timesteps=32)
-    after = model.policy.state_dict()
-    assert any(not th.equal(v, after[k]) for k, v in before.items() if v.is_floating_point())
+    after = dict(model.policy.named_parameters())
+    assert any(not th.equal(v, after[k]) for k, v in before.items())
 
 
 @pytest.mark.parametrize("name", list(ALGOS))

@@ -45,10 +45,8 @@ def arrays(draw, shape: tuple[int, ...]) -> np.ndarray:
     rng = np.random.default_rng(draw(st.integers(0, 2**16)))
     wrong_shapes = [(*shape[:-1], shape[-1] + 1), shape[1:], (1, *shape), (0, *shape[1:]), (), (3,)]
     target = draw(st.sampled_from([shape, shape, shape, *wrong_shapes]))
-    if target == shape and shape == CLOUD.shape:
-        array = valid_cloud(rng)
-    elif target == (1, *shape) and shape == CLOUD.shape:
-        array = valid_cloud(rng, (1,))
+    if len(target) >= 2 and target[-2:] == CLOUD.shape:  # a cloud or a batch of clouds
+        array = valid_cloud(rng, target[:-2])
     else:
         array = rng.uniform(0, 1, target)
     array = array.astype(draw(st.sampled_from(DTYPES)), copy=False) if array.size else array
@@ -182,23 +180,57 @@ def test_the_replay_buffer_stores_good_transitions_and_rejects_bad_ones_untouche
 
 
 EXTRACTOR_SPACES = {name: IMAGE if name == "cnn" else CLOUD for name in EXTRACTORS}
+#: extractors that pool over the points: any number of points per sample is an input
+POOLED = ("pointnet", "sparseconv")
+#: extractors that split the frames by their place on the points axis and drop the one-hot frame ids
+FRAME_SPLITTING = ("pointnet_late", "pointnet_motion", "pointpatch_st")
+
+
+def extractor_shape_acceptable(batch: th.Tensor, name: str, space: spaces.Box) -> bool:
+    """Whether ``batch`` is a non-empty float batch of ``space`` for extractor ``name`` (any number of points
+    for the pooling encoders), whatever its values."""
+    if batch.dtype == th.bool or batch.ndim != len(space.shape) + 1 or batch.shape[0] == 0:
+        return False
+    if name in POOLED:
+        return batch.shape[1] > 0 and batch.shape[2] == space.shape[1]
+    return tuple(batch.shape[1:]) == space.shape
 
 
 @pytest.mark.parametrize("name", sorted(EXTRACTORS))
 def test_each_extractor_gives_features_or_a_value_error(name):
+    """Every input gives features of the right shape or a ``ValueError``: a ``ValueError`` for every input of
+    a wrong shape or dtype, finite features for every finite input of the space. NaN / inf values (refused
+    before an extractor by ``predict`` and the replay buffer) give a ``ValueError`` or non-finite features for
+    the samples that hold them, never finite features that hide them."""
     space = EXTRACTOR_SPACES[name]
     kwargs = dict(voxel_size=0.5) if name == "sparseconv" else {}
     extractor = EXTRACTORS[name](space, features_dim=8, **kwargs)
     dict_extractor = (
         PointCloudDictExtractor(DICT, visual_extractor_class=name, features_dim=8) if space is CLOUD else None
     )
+    seen = {"features": 0, "refused": 0}
 
-    @FUZZ
-    @given(obs=arrays(space.shape))
+    def read_part(batch: th.Tensor) -> th.Tensor:
+        """The part of the input the extractor reads: the temporal encoders split the frames by their place
+        on the points axis and drop the one-hot frame ids; the CNN's strided first conv never reads the last
+        row and column of an even-sized image (as DrQ's CNN on 84 x 84). Values elsewhere cannot change it."""
+        if name in FRAME_SPLITTING:
+            return batch[..., : CLOUD.shape[1] - FRAMES]
+        if name != "cnn":
+            return batch
+        conv = extractor.convs[0]
+        (k, _), (stride, _) = conv.kernel_size, conv.stride
+        h, w = batch.shape[-2:]
+        return batch[..., : (h - k) // stride * stride + k, : (w - k) // stride * stride + k]
+
+    @settings(FUZZ, max_examples=60)
+    @given(obs=arrays((2, *space.shape)))  # a batch of 2, or a wrong shape
     def fuzz(obs):
         batch = (
             th.as_tensor(np.asarray(obs, dtype=np.float32)) if obs.dtype != np.bool_ else th.as_tensor(obs)
         )
+        shape_ok = extractor_shape_acceptable(batch, name, space)
+        finite_samples = th.isfinite(read_part(batch).double()).flatten(1).all(1) if shape_ok else None
         for module, x in ((extractor, batch), (dict_extractor, batch)):
             if module is None:
                 continue
@@ -208,30 +240,18 @@ def test_each_extractor_gives_features_or_a_value_error(name):
                 with th.no_grad():
                     out = module(x)
             except ValueError:
+                refused_ok = not shape_ok or not bool(finite_samples.all())
+                assert refused_ok, f"a good input was refused: {tuple(batch.shape)} {batch.dtype}"
+                seen["refused"] += 1
                 continue
-            assert out.ndim == 2 and out.shape[1] == module.features_dim
-            if name in ("pointnet", "sparseconv"):  # pool over the points: any number of them
-                assert batch.ndim == 3 and batch.shape[2] == space.shape[1]
-            else:
-                assert tuple(batch.shape[1:]) == space.shape
+            assert shape_ok, (
+                f"an input of a wrong shape or dtype was accepted: {tuple(batch.shape)} {batch.dtype}"
+            )
+            assert out.shape == (batch.shape[0], module.features_dim)
+            finite_features = th.isfinite(out).all(1)
+            assert bool(finite_features[finite_samples].all()), "a finite input gave non-finite features"
+            assert not bool(finite_features[~finite_samples].any()), "finite features hide a NaN / inf input"
+            seen["features"] += 1
 
     fuzz()
-
-
-@pytest.mark.parametrize("dtype", [th.float32, th.float64, th.bfloat16, th.float16])
-def test_all_finite_finds_every_nan_and_inf(dtype):
-    """The min / max reduction behind every tensor finite-check sees a bad value wherever it lies (vector
-    lanes and tails, non-contiguous views), as ``isfinite(...).all()`` does."""
-    from sb3_pointcloud.common.checks import all_finite
-
-    assert all_finite(th.randn(3, 5, dtype=dtype)) and all_finite(th.empty(0, dtype=dtype))
-    assert all_finite(th.tensor([1, 2])) and all_finite(th.full((4,), 6.0e4, dtype=dtype))
-    for n in (1, 7, 16, 17, 33, 1023):
-        for position in {0, n // 2, n - 1}:
-            for bad in (float("nan"), float("inf"), -float("inf")):
-                values = th.randn(n, dtype=dtype)
-                values[position] = bad
-                assert not all_finite(values), (n, position, bad)
-    values = th.randn(4, 33, 9, dtype=dtype)
-    values[2, 31, 7] = float("nan")
-    assert not all_finite(values.transpose(0, 2)) and not all_finite(values[:, 30:, 5:])
+    assert seen["features"] and seen["refused"], seen  # the fuzz reached both branches

@@ -430,7 +430,7 @@ class ShadowedBuffer(PointCloudReplayBuffer):
 
 
 @pytest.mark.parametrize("use_dict", [False, True])
-def test_sac_learn_save_load(tmp_path, use_dict):
+def test_sac_smoke_run_save_load(tmp_path, use_dict):
     warnings.filterwarnings("ignore", message=".*Box.*precision.*")
     env = SyntheticPointCloudEnv(frame_stack=3, points_per_frame=32, use_dict=use_dict)
     model = SAC(

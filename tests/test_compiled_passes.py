@@ -2,9 +2,12 @@
 features and max-pool winners as the eager passes, in fp32 and bf16, for the compiled chunk shape and for
 the other shapes (which run eagerly)."""
 
+import warnings
+
 import numpy as np
 import pytest
 import torch as th
+from envs import projection_loss
 from gymnasium import spaces
 
 from sb3_pointcloud.common.torch_layers import CPU_CHUNK_POINTS, PointNetExtractor
@@ -24,29 +27,41 @@ def _pair(mixed_precision):
     return eager, compiled
 
 
-def _check_agreement(mixed_precision, batch_sizes, atol):
+def _check_agreement(mixed_precision, batch_sizes, atol, monkeypatch):
+    """The compiled passes agree with the eager ones, and they did run compiled: no fallback to the eager
+    pass happened (a fallback warns with a ``RuntimeWarning``, here an error, and sets ``_compile_failure``),
+    and the compiled chunk's shape was checked against the eager pass. Shown to fail when compiling falls
+    back: with ``_compiled_pool`` raising, the ``RuntimeWarning`` is raised as an error."""
+    from sb3_pointcloud.common import precision
+
+    monkeypatch.setattr(precision, "_compile_failure", None)
+    monkeypatch.setattr(precision, "_verified_compiled", set())
     eager, compiled = _pair(mixed_precision)
-    for batch in batch_sizes:
-        x = th.rand(batch, N_POINTS, 6) * 2 - 1
-        with th.no_grad():
-            np.testing.assert_allclose(compiled(x).numpy(), eager(x).numpy(), atol=atol, rtol=0)
-        # The winners may differ only where two points tie within rounding: the features there must agree.
-        winners = compiled.argmax_points(x)
-        assert winners.shape == (batch, 64)
-        with th.no_grad():
-            features = eager.point_features(x)  # fp32 reference features, (B, N, 64)
-        at_winner = features.gather(1, winners[:, None, :]).squeeze(1)
-        np.testing.assert_allclose(at_winner.numpy(), features.amax(dim=1).numpy(), atol=atol, rtol=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        for batch in batch_sizes:
+            x = th.rand(batch, N_POINTS, 6) * 2 - 1
+            with th.no_grad():
+                np.testing.assert_allclose(compiled(x).numpy(), eager(x).numpy(), atol=atol, rtol=0)
+            # The winners may differ only where two points tie within rounding: the features there must agree.
+            winners = compiled.argmax_points(x)
+            assert winners.shape == (batch, 64)
+            with th.no_grad():
+                features = eager.point_features(x)  # fp32 reference features, (B, N, 64)
+            at_winner = features.gather(1, winners[:, None, :]).squeeze(1)
+            np.testing.assert_allclose(at_winner.numpy(), features.amax(dim=1).numpy(), atol=atol, rtol=0)
+    assert precision._compile_failure is None
+    assert {key[3] for key in precision._verified_compiled} == {False, True}, "a pass did not run compiled"
 
 
-def test_compiled_bf16_passes_agree_with_eager():
+def test_compiled_bf16_passes_agree_with_eager(monkeypatch):
     # one full chunk (compiled) and a batch with a smaller last chunk and acting on one cloud (eager)
-    _check_agreement("bf16", [CHUNK, CHUNK + 1, 1], atol=0.1)
+    _check_agreement("bf16", [CHUNK, CHUNK + 1, 1], atol=0.1, monkeypatch=monkeypatch)
 
 
 @pytest.mark.slow
-def test_compiled_fp32_passes_agree_with_eager():
-    _check_agreement(None, [CHUNK, 2 * CHUNK + 3], atol=1e-4)
+def test_compiled_fp32_passes_agree_with_eager(monkeypatch):
+    _check_agreement(None, [CHUNK, 2 * CHUNK + 3], atol=1e-4, monkeypatch=monkeypatch)
 
 
 def test_compiled_passes_give_the_same_training_gradient_path():
@@ -54,8 +69,11 @@ def test_compiled_passes_give_the_same_training_gradient_path():
     every parameter of the point MLP and the head."""
     _, compiled = _pair("bf16")
     x = th.rand(CHUNK, N_POINTS, 6)
-    compiled(x).sum().backward()
-    assert all(p.grad is not None and th.isfinite(p.grad).all() for p in compiled.parameters())
+    projection_loss(compiled(x)).backward()
+    assert all(
+        p.grad is not None and th.isfinite(p.grad).all() and p.grad.abs().sum() > 0
+        for p in compiled.parameters()
+    )
 
 
 def test_compile_passes_needs_the_fused_pool():

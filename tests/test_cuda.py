@@ -41,6 +41,8 @@ def test_replay_buffer_torch_decoder_on_cuda_equals_the_cpu_decoder():
 
 
 def test_sparse_conv_on_cuda_agrees_with_cpu():
+    from envs import projection_loss
+
     from sb3_pointcloud.common.torch_layers import SparseConvExtractor
     from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 
@@ -52,21 +54,24 @@ def test_sparse_conv_on_cuda_agrees_with_cpu():
     x = th.rand(4, 256, 6) * 2 - 1
     out_cpu, out_gpu = cpu(x), gpu(x.cuda())
     th.testing.assert_close(out_gpu.cpu(), out_cpu, atol=1e-4, rtol=1e-4)
-    out_cpu.sum().backward()
-    out_gpu.sum().backward()
+    projection_loss(out_cpu).backward()
+    projection_loss(out_gpu).backward()
     for (name, p_cpu), p_gpu in zip(cpu.named_parameters(), gpu.parameters(), strict=True):
         th.testing.assert_close(p_gpu.grad.cpu(), p_cpu.grad, atol=1e-3, rtol=1e-3, msg=name)
 
 
 @pytest.mark.parametrize("kind", ["box", "dict"])
-def test_drq_learns_on_cuda_in_bf16(kind):
+def test_drq_smoke_run_on_cuda_in_bf16(kind):
+    """A smoke run on CUDA in bf16 (learning is not measured here): 32 finite updates, and the encoder ran in
+    bf16 (its features differ from those of an fp32 copy with the same weights)."""
     from envs import TINY, make_env
 
     from sb3_pointcloud.drq import DrQ
 
+    env = make_env(kind)
     model = DrQ(
         "PointCloudPolicy",
-        make_env(kind),
+        env,
         device="cuda",
         policy_kwargs=dict(net_arch=[32], mixed_precision="bf16"),
         **TINY,
@@ -75,6 +80,15 @@ def test_drq_learns_on_cuda_in_bf16(kind):
     assert model.logger.name_to_value["train/n_updates"] == 32
     assert next(model.policy.parameters()).device.type == "cuda"
     assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
+    fp32 = DrQ(
+        "PointCloudPolicy", env, device="cuda", policy_kwargs=dict(net_arch=[32]), **TINY
+    ).policy.encoder
+    fp32.load_state_dict(model.policy.encoder.state_dict())
+    obs = model.policy.obs_to_tensor(env.observation_space.sample())[0]
+    with th.no_grad():
+        low, full = model.policy.encoder(obs), fp32(obs)
+    assert not th.equal(low, full)  # it did run in bf16
+    th.testing.assert_close(low, full, atol=0.2, rtol=0.05)
 
 
 def test_maniskill_gpu_vec_env_with_many_scenes():

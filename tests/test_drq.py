@@ -333,7 +333,7 @@ def test_actor_update_interval():
     "kind,extractor",
     [("box", "pointnet"), ("box", "sparseconv"), ("dict", "pointnet"), ("dict", "sparseconv")],
 )
-def test_drq_learn(kind, extractor):
+def test_drq_smoke_run(kind, extractor):
     policy_kwargs = dict(net_arch=[32, 32], **extractor_kwargs(kind, extractor))
     model = make_model(make_env(kind), policy_kwargs=policy_kwargs)
     model.learn(total_timesteps=64)
@@ -341,10 +341,14 @@ def test_drq_learn(kind, extractor):
 
 
 @pytest.mark.parametrize("policy", ["CnnPolicy", "PointCloudPolicy"])
-def test_drq_learn_image(policy):
+def test_drq_smoke_run_image(policy):
+    """A smoke run on images: 32 updates happen and move the critic's encoder (no learning measured)."""
     model = DrQ(policy, RandomImageEnv(), policy_kwargs=dict(net_arch=[16]), **TINY)
     assert isinstance(model.policy.encoder, DrQCNNExtractor)
+    before = {k: v.clone() for k, v in model.policy.encoder.named_parameters()}
     model.learn(total_timesteps=48)
+    assert model.logger.name_to_value["train/n_updates"] == 32
+    assert any(not th.equal(v, before[k]) for k, v in model.policy.encoder.named_parameters())
 
 
 def test_drq_mlp_policy_vector_obs():

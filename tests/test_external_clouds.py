@@ -279,7 +279,7 @@ TINY = dict(learning_starts=100, batch_size=8, buffer_size=300, seed=0, policy_k
 
 
 @pytest.mark.parametrize("wrapper", ["depth", "raw"])
-def test_drq_learns_200_steps_saves_and_loads(wrapper, tmp_path):
+def test_drq_smoke_run_200_steps_saves_and_loads(wrapper, tmp_path):
     if wrapper == "depth":
         processor = PointCloudProcessor(GroupSampler({"agent": 64}), far=50.0)
         env = DepthToPointCloud(DepthObservations(mujoco_frames_env(24)), camera(), processor)

@@ -7,6 +7,7 @@ import copy
 import numpy as np
 import pytest
 import torch as th
+from envs import projection_loss
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
@@ -109,8 +110,8 @@ def test_fused_pool_matches_reference():
     x = cloud_batch(CLOUD).double()
     out_f, out_r = fused(x), ref(x)
     th.testing.assert_close(out_f, out_r)
-    (out_f**2).sum().backward()
-    (out_r**2).sum().backward()
+    projection_loss(out_f).backward()
+    projection_loss(out_r).backward()
     for (name, p), q in zip(fused.named_parameters(), ref.parameters(), strict=True):
         th.testing.assert_close(p.grad, q.grad, msg=name)
     with th.no_grad():  # chunked inference path
@@ -118,15 +119,21 @@ def test_fused_pool_matches_reference():
 
 
 def test_fused_pool_gradient_is_sparse():
-    """Only the winning point of each (sample, channel) receives gradient, as for max-pooling."""
+    """Exactly the winning points of the (sample, channel) pairs receive gradient, as for max-pooling: every
+    sample has some, and the touched points are the winners (an empty set, no gradient at all, fails)."""
     th.manual_seed(0)
     ext = PointNetExtractor(CLOUD, mlp_dims=(8, 16, 32)).double()
     x = cloud_batch(CLOUD).double().requires_grad_(True)
-    ext(x).sum().backward()
+    # a random projection of the features: their plain sum has no gradient (the head's LayerNorm output sums
+    # to a constant), with which this test once passed on an empty set of touched points
+    projection = th.randn(ext.features_dim, dtype=th.float64, generator=th.Generator().manual_seed(1))
+    (ext(x) * projection).sum().backward()
     winners = ext.argmax_points(x)
     touched = x.grad.abs().sum(-1) > 0
     for b in range(x.shape[0]):
-        assert set(th.nonzero(touched[b]).flatten().tolist()) <= set(winners[b].tolist())
+        touched_points = set(th.nonzero(touched[b]).flatten().tolist())
+        assert touched_points, f"sample {b} got no gradient"
+        assert touched_points == set(winners[b].tolist())
 
 
 def test_pointnet_permutation_invariance():
@@ -185,7 +192,7 @@ def test_voxel_mean_is_over_distinct_points():
         SparseConvExtractor(space, voxel_pool="sum")
 
 
-def test_voxel_pool_mean_learns_and_differs_from_max():
+def test_voxel_pool_mean_gets_gradients_and_differs_from_max():
     th.manual_seed(0)
     x = cloud_batch(CLOUD)
     mean = SparseConvExtractor(CLOUD, **SMALL_SPARSE, voxel_pool="mean")
@@ -193,7 +200,7 @@ def test_voxel_pool_mean_learns_and_differs_from_max():
     maxed.load_state_dict(mean.state_dict())
     assert not th.allclose(mean(x), maxed(x))
     th.testing.assert_close(mean(x), mean(x[:, th.randperm(x.shape[1])]))
-    mean(x).sum().backward()
+    projection_loss(mean(x)).backward()
     assert all(p.grad is not None and th.isfinite(p.grad).all() for p in mean.parameters())
 
 
@@ -208,9 +215,9 @@ def test_sparse_conv_samples_independent():
 def test_sparse_conv_gradients():
     th.manual_seed(0)
     ext = SparseConvExtractor(CLOUD, **SMALL_SPARSE)
-    ext(cloud_batch(CLOUD)).sum().backward()
+    projection_loss(ext(cloud_batch(CLOUD))).backward()
     for name, p in ext.named_parameters():
-        assert p.grad is not None and th.isfinite(p.grad).all(), name
+        assert p.grad is not None and th.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
 
 
 def test_spconv_backend_error():
@@ -261,5 +268,5 @@ def test_fused_pool_differentiable_pass_has_bucketed_rows():
     rows = []
     ext.point_mlp[0].register_forward_hook(lambda m, inp, out: rows.append(inp[0].shape[0]))
     x = cloud_batch(CLOUD).double().requires_grad_(True)
-    ext(x).sum().backward()
+    projection_loss(ext(x)).backward()
     assert rows and rows[-1] % WINNER_ROWS_BUCKET == 0

@@ -358,7 +358,7 @@ def test_missing_partnet_assets_fail_without_prompt(tmp_path, name):
 
 @pytest.mark.slow
 @pytest.mark.maniskill
-def test_drq_pointnet_learns_200_steps_on_pickcube(pick_env):
+def test_drq_pointnet_smoke_run_200_steps_on_pickcube(pick_env):
     from sb3_pointcloud.drq import DrQ
 
     model = DrQ(

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from envs import TINY, RandomCloudEnv, RandomImageEnv, make_env
+from envs import TINY, RandomCloudEnv, RandomImageEnv, make_env, projection_loss
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
@@ -33,8 +33,11 @@ def test_pointnet_bf16_is_close_to_fp32_with_fp32_weights_and_outputs(fused_pool
     assert out16.dtype == th.float32 and all(p.dtype == th.float32 for p in bf16.parameters())
     assert not th.equal(out32, out16)  # it did run in bf16
     th.testing.assert_close(out16, out32, atol=0.1, rtol=0.05)  # LayerNorm'd features: O(1) values
-    out16.sum().backward()
-    assert all(p.grad is not None and p.grad.dtype == th.float32 for p in bf16.parameters())
+    projection_loss(out16).backward()
+    assert all(
+        p.grad is not None and p.grad.dtype == th.float32 and p.grad.abs().sum() > 0
+        for p in bf16.parameters()
+    )
 
 
 def test_fused_pool_matches_reference_in_bf16_too():
@@ -60,7 +63,7 @@ def test_cnn_bf16_and_drq_on_images():
 
 @pytest.mark.parametrize("algo", [SAC, DrQ])
 @pytest.mark.parametrize("kind", ["box", "dict"])
-def test_policies_learn_and_reload_in_bf16(algo, kind, tmp_path):
+def test_policies_smoke_run_and_reload_in_bf16(algo, kind, tmp_path):
     model = algo(
         "PointCloudPolicy", make_env(kind), policy_kwargs=dict(net_arch=[16], mixed_precision="bf16"), **TINY
     )

@@ -370,7 +370,7 @@ def test_subproc_vec_env():
     venv.close()
 
 
-def test_sac_point_cloud_policy_learns_on_halfcheetah():
+def test_sac_point_cloud_policy_smoke_run_on_halfcheetah():
     import torch as th
     from stable_baselines3 import SAC
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
+from envs import projection_loss
 from torch import nn
 
 from sb3_pointcloud.common.augmentations import RandomShift3D, make_augmentation
@@ -52,5 +53,5 @@ def test_pointnet_without_its_first_layer_norm(fused_pool):
     reference = encoder.head(encoder.point_features(x).amax(dim=1))
     out = encoder(x)
     assert th.allclose(out, reference, atol=1e-5)
-    out.sum().backward()
-    assert all(p.grad is not None for p in encoder.parameters())
+    projection_loss(out).backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in encoder.parameters())

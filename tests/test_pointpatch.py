@@ -300,11 +300,12 @@ def test_dict_observations_and_bf16():
     full = PointPatchExtractor(stacked_space(2), **SMALL)
     full.load_state_dict(low.state_dict())
     out16, out32 = low(x), full(x)
-    assert out16.dtype == th.float32 and (out16 - out32).abs().max() < 0.2
+    assert out16.dtype == th.float32 and not th.equal(out16, out32)  # it did run in bf16
+    assert (out16 - out32).abs().max() < 0.2
 
 
 @pytest.mark.parametrize("frames", [1, 2, 3])
-def test_drq_learns_saves_and_loads_with_the_same_action(frames, tmp_path):
+def test_drq_smoke_run_saves_and_loads_with_the_same_action(frames, tmp_path):
     extractor = "pointpatch_st" if frames > 1 else "pointpatch"
     env = RandomCloudEnv(frame_stack=frames, n_points=16)
     policy_kwargs = dict(net_arch=[16], features_extractor_class=extractor, features_extractor_kwargs=SMALL)

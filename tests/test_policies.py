@@ -98,7 +98,7 @@ def test_the_fused_adam_step_is_the_per_tensor_step():
     "kind,extractor",
     [("box", "pointnet"), ("box", "sparseconv"), ("dict", "pointnet"), ("dict", "sparseconv")],
 )
-def test_sac_learn(kind, extractor):
+def test_sac_smoke_run(kind, extractor):
     policy_kwargs = dict(net_arch=[32, 32], **extractor_kwargs(kind, extractor))
     model = SAC("PointCloudPolicy", make_env(kind), policy_kwargs=policy_kwargs, **TINY)
     model.learn(total_timesteps=64)
@@ -109,9 +109,13 @@ def test_sac_learn(kind, extractor):
         assert isinstance(visual, SparseConvExtractor)
 
 
-def test_sac_learn_image():
+def test_sac_smoke_run_image():
+    """A smoke run on images: 16 updates happen and move the critic (learning is not measured here)."""
     model = SAC("PointCloudPolicy", make_env("image"), policy_kwargs=dict(net_arch=[32]), **TINY)
+    before = {k: v.clone() for k, v in model.critic.named_parameters()}
     model.learn(total_timesteps=32)
+    assert model.logger.name_to_value["train/n_updates"] == 16
+    assert all(not th.equal(v, before[k]) for k, v in model.critic.named_parameters() if "qf" in k)
 
 
 def test_sac_save_load_fresh_process(tmp_path):

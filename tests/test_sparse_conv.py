@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch as th
 import torch.nn.functional as F
+from envs import projection_loss
 
 from sb3_pointcloud.common import sparse_conv as sc
 
@@ -438,9 +439,9 @@ def test_grids_made_in_inference_mode_are_not_served_to_training():
     with th.inference_mode():
         evaluated = ext(points)
     trained = ext(points)
-    trained.sum().backward()
+    projection_loss(trained).backward()
     th.testing.assert_close(trained.detach(), evaluated)
-    assert ext.convs[0].weight.grad is not None
+    assert ext.convs[0].weight.grad is not None and ext.convs[0].weight.grad.abs().sum() > 0
 
 
 def test_extractor_in_bf16_is_close_to_fp32_with_fp32_weights_and_gradients():

@@ -75,12 +75,12 @@ def test_paper_code_in_bf16_is_close_to_fp32():
     low.load_state_dict(ext.state_dict())
     x = clouds()
     out, out16 = ext(x), low(x)
-    assert out16.dtype == th.float32
+    assert out16.dtype == th.float32 and not th.equal(out16, out)  # it did run in bf16
     assert (out16 - out).abs().max() < 0.15  # LayerNormed outputs of unit scale, bf16 GEMMs
 
 
 @pytest.mark.parametrize("kind", ["box", "dict"])
-def test_drq_paper_code_learns_saves_and_loads_with_the_same_action(kind, tmp_path):
+def test_drq_paper_code_smoke_run_saves_and_loads_with_the_same_action(kind, tmp_path):
     sparse = dict(arch="paper_code", voxel_size=0.25)
     if kind == "box":
         extractor = dict(features_extractor_class="sparseconv", features_extractor_kwargs=sparse)

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from envs import RandomCloudEnv
+from envs import RandomCloudEnv, projection_loss
 from gymnasium import spaces
 
 import sb3_pointcloud  # noqa: F401  (registers the ids)
@@ -57,7 +57,7 @@ def test_shapes_for_every_encoder_and_frame_count(name, k):
     extractor = cls(space, **SMALL)
     out = extractor(stacked_batch(k))
     assert out.shape == (4, 12) and out.dtype == th.float32 and th.isfinite(out).all()
-    out.sum().backward()
+    projection_loss(out).backward()
     assert all(p.grad is not None for p in extractor.parameters() if p.requires_grad)
     # the same encoder as the visual part of the Dict extractor (ManiSkill-style observations)
     dict_space = spaces.Dict({"points": space, "state": spaces.Box(-1, 1, (3,), np.float32)})
@@ -124,7 +124,7 @@ def test_plain_box_is_one_frame():
 
 @pytest.mark.parametrize("k", [1, 2, 3])
 @pytest.mark.parametrize("name", sorted(ENCODERS))
-def test_drq_learns_saves_and_loads_with_each_encoder(name, k, tmp_path):
+def test_drq_smoke_run_saves_and_loads_with_each_encoder(name, k, tmp_path):
     env = RandomCloudEnv(n_points=N, frame_stack=k, max_steps=5)
     model = DrQ(
         "PointCloudPolicy",

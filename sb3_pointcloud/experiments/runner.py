@@ -35,6 +35,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sb3_pointcloud.common.reference_policies import RandomPolicy, ZeroActionPolicy
 from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, agent_hyperparams
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 from sb3_pointcloud.registry import make_env
@@ -103,31 +104,36 @@ def evaluate(
     return out
 
 
-class RandomAgent:
-    """``predict`` with uniformly random actions (the reference line of the learning curves)."""
-
-    def __init__(self, env: gym.Env, seed: int = 0):
-        self.action_space = env.action_space
-        self.action_space.seed(seed)
-
-    def predict(self, obs: Any, deterministic: bool = False) -> tuple[np.ndarray, None]:
-        return self.action_space.sample(), None
+#: the runner's name of :class:`~sb3_pointcloud.common.reference_policies.RandomPolicy`
+RandomAgent = RandomPolicy
+#: the name of the do-nothing reference in tables and learning curves (Reacher3D family, issue 48)
+ZERO_ACTION_REFERENCE = "do nothing (zero action)"
 
 
 def random_reference(exp: ExperimentConfig, out: Path) -> dict[str, float]:
-    """Mean return of a random policy on ``exp.extra["reference_env"]``, plus those of
-    ``exp.extra["reference_returns"]`` if given (cached in ``reference.json``)."""
+    """Mean returns of a random policy and of doing nothing (the zero action, where the action space holds
+    it) on ``exp.extra["reference_env"]``, plus those of ``exp.extra["reference_returns"]`` if given (cached
+    in ``reference.json``; a cache without the do-nothing reference is computed again)."""
     env_id = exp.extra.get("reference_env")
     if not env_id:
         return {}
     cache = out / "reference.json"
     if cache.exists():
-        return json.loads(cache.read_text())
+        cached = json.loads(cache.read_text())
+        if any(name.startswith(ZERO_ACTION_REFERENCE) for name in cached):
+            return cached
     env = make_env(env_id, exp.extra.get("reference_env_kwargs"))
     episodes = int(exp.extra.get("reference_episodes", 1000))
-    result = evaluate(RandomAgent(env), env, episodes, info_keywords=exp.info_keywords)
-    env.close()
+    result = evaluate(RandomPolicy(env), env, episodes, info_keywords=exp.info_keywords)
     ref = {f"random policy ({episodes} episodes)": result["eval_return"]}
+    try:
+        zero = ZeroActionPolicy(env)
+    except ValueError:  # no zero action (a discrete action space): the random policy alone
+        zero = None
+    if zero is not None:
+        result = evaluate(zero, env, episodes, info_keywords=exp.info_keywords)
+        ref[f"{ZERO_ACTION_REFERENCE} ({episodes} episodes)"] = result["eval_return"]
+    env.close()
     if "reference_returns" in exp.extra:  # "module:function" giving more references, {name: mean return}
         module, function = exp.extra["reference_returns"].split(":")
         ref.update(getattr(importlib.import_module(module), function)())

@@ -19,6 +19,7 @@ import numpy as np
 from sb3_pointcloud.common.plotting import save_figure
 from sb3_pointcloud.experiments.configs import EXPERIMENTS, frames_label
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
+from sb3_pointcloud.experiments.runner import ZERO_ACTION_REFERENCE
 from sb3_pointcloud.experiments.schema import AgentConfig
 
 ENCODER_NAMES = {
@@ -88,7 +89,7 @@ def plot_frames(summary: dict[str, Any], path: str | Path, experiment: str = "te
         ax.errorbar(ks, means, yerr=stds, marker="o", capsize=3, label=ENCODER_NAMES.get(encoder, encoder))
     worst = max((np.mean(v) for by_k in table.values() for v in by_k.values()), default=0.0)
     for i, (name, value) in enumerate(summary.get("references", {}).items()):
-        if name.startswith("random") and -value / steps > 1.2 * worst:
+        if name.startswith(("random", ZERO_ACTION_REFERENCE)) and -value / steps > 1.2 * worst:
             continue  # far above every agent, off the useful scale; in the table
         ax.axhline(-value / steps, color="grey", linestyle=["--", ":", "-."][i % 3], linewidth=1, label=name)
     ax.set_xlabel("stacked frames")
