@@ -33,8 +33,9 @@ COMMANDS: dict[str, Command] = {
         "train the main job (DrQ-PointNet on Reacher3D) and plot its result",
         "the main job: train DrQ with a PointNet encoder on the Reacher3D bandit from 128-point clouds, save "
         "the model, a PNG learning curve and TensorBoard logs, and print the distance to the target next to "
-        "a random policy's (about 3.5 min on 2 CPU cores at the default 2000 steps)",
-        "sb3-pointcloud train --timesteps 2000 --output outputs/main",
+        "doing nothing's and a random policy's (3000 steps at the CPU sizes by default: about 2.3 m against "
+        "doing nothing's 10.7 m, in 2-3 min on 2 CPU cores; --paper-sizes for the paper's)",
+        "sb3-pointcloud train --timesteps 3000 --output outputs/main",
         "python -m sb3_pointcloud.main",
     ),
     "view": Command(

@@ -388,12 +388,22 @@ def test_vec_normalize_env():
     np.random.seed(0)
     o = ours.sample(16, env=Normalizer())  # type: ignore[arg-type]
     np.random.seed(0)
+    raw = ours.sample(16)
+    np.random.seed(0)
     r = ref.sample(16, env=Normalizer())  # type: ignore[arg-type]
+    # the normalised values: the normaliser's, of the same transitions, and SB3's buffer's
+    th.testing.assert_close(o.rewards, raw.rewards + 1.0)
     th.testing.assert_close(o.rewards, r.rewards)
-    th.testing.assert_close(o.observations["state"], r.observations["state"])
-    np.testing.assert_allclose(
-        o.next_observations["points"][..., 3:], r.next_observations["points"][..., 3:], atol=2 * RGB_ATOL
-    )
+    for which in ("observations", "next_observations"):
+        for key in ("points", "state"):
+            normalised, plain = getattr(o, which)[key], getattr(raw, which)[key]
+            th.testing.assert_close(normalised, 2.0 * plain, msg=f"{which}[{key!r}]")
+            assert not th.equal(normalised, plain)
+        th.testing.assert_close(getattr(o, which)["state"], getattr(r, which)["state"])
+        ours_points, sb3_points = getattr(o, which)["points"], getattr(r, which)["points"]
+        xyz_atol = float(sb3_points[..., :3].abs().max()) * XYZ_FRAME_RTOL  # the storage's rounding, doubled
+        np.testing.assert_allclose(ours_points[..., :3], sb3_points[..., :3], rtol=0, atol=xyz_atol)
+        np.testing.assert_allclose(ours_points[..., 3:], sb3_points[..., 3:], atol=2 * 2 * RGB_ATOL)
 
 
 def test_pickle_round_trip():

@@ -379,8 +379,11 @@ def test_drq_pointnet_smoke_run_200_steps_on_pickcube(pick_env):
         seed=0,
         device="cpu",
     )
+    before = {k: v.clone() for k, v in model.policy.encoder.named_parameters()}
     model.learn(200)
     assert model.num_timesteps == 200
+    assert model.logger.name_to_value["train/n_updates"] == 100  # a smoke run: learning is not measured
+    assert any(not th.equal(v, before[k]) for k, v in model.policy.encoder.named_parameters())
     obs, _ = pick_env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (8,) and np.all(np.abs(action) <= 1)

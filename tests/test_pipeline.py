@@ -426,6 +426,45 @@ def test_frame_stack_wrapper_never_mixes_episodes():
         PointCloudFrameStack(PlaneEnv(), 2)
 
 
+class MovingCameraPlaneEnv(PlaneEnv):
+    """:class:`PlaneEnv` whose camera rises with every step and every episode, so that no two frames of a
+    run are the same."""
+
+    def __init__(self):
+        super().__init__()
+        self.episode = -1
+
+    def reset(self, *, seed=None, options=None):
+        self.episode += 1
+        return super().reset(seed=seed, options=options)
+
+    def render_camera_frames(self):
+        pose = look_at(np.array([0.0, -2.0, 2.0 + 0.1 * self.t + 0.03 * self.episode]), np.zeros(3))
+        K = intrinsics_from_fovy(60, W, H)
+        return [make_frame(plane_depth(pose, K, 0.0), pose, K)]
+
+
+def test_frame_stack_starts_each_episode_afresh():
+    """Across an episode boundary (truncation after 5 steps): the last observation of an episode holds its
+    last 3 frames, and the next episode's first observation holds only its own first frame, 3 times."""
+    env = PointCloudFrameStack(PointCloudObservation(MovingCameraPlaneEnv(), make_processor()), 3)
+    obs, _ = env.reset(seed=0)
+    seen = [obs.reshape(3, 32, 9)[-1, :, :6]]  # the newest frame of each observation
+    truncated = False
+    while not truncated:
+        obs, _, _, truncated, _ = env.step(env.action_space.sample())
+        seen.append(obs.reshape(3, 32, 9)[-1, :, :6])
+    assert len(seen) == 6  # frames t = 0..5 of episode 0, all different
+    assert not any(np.array_equal(a, b) for i, a in enumerate(seen) for b in seen[i + 1 :])
+    last = obs.reshape(3, 32, 9)[..., :6]
+    for block, frame in zip(last, seen[-3:], strict=True):
+        np.testing.assert_array_equal(block, frame)
+    first, _ = env.reset()
+    blocks = first.reshape(3, 32, 9)[..., :6]
+    assert all(np.array_equal(blocks[0], b) for b in blocks)  # 3 copies of the new episode's first frame
+    assert not any(np.array_equal(blocks[0], frame) for frame in seen)  # nothing of the old episode
+
+
 def test_empty_cloud_through_wrapper():
     env = PointCloudObservation(PlaneEnv(empty=True), make_processor())
     obs, info = env.reset(seed=0)

@@ -1,4 +1,4 @@
-"""The README's "Using it" snippet runs exactly as written, prints its result and learns."""
+"""The README's "Using it" snippet runs exactly as written, prints its result and beats doing nothing."""
 
 from __future__ import annotations
 
@@ -26,7 +26,11 @@ def test_snippet_shows_progress_and_a_result():
 
 
 @pytest.mark.slow
-def test_snippet_runs_as_written_and_beats_random(tmp_path):
+def test_snippet_runs_as_written_and_beats_doing_nothing(tmp_path):
+    """The snippet (1500 steps, seed 0) ends within 60% of doing nothing's distance: it printed 3.1 m against
+    10.9 m. Doing nothing, not the random policy (22.8 m), is the bar: random moves overshoot. Shown to fail
+    untrained: with ``learning_starts=5000`` (no update in the 1500 steps) the same code printed DrQ 11.4 m,
+    doing nothing 10.9 m (seed 1 trained: 3.1 m too)."""
     pytest.importorskip("mujoco")
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.run(
@@ -38,7 +42,8 @@ def test_snippet_runs_as_written_and_beats_random(tmp_path):
         timeout=900,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    found = re.search(r"DrQ ([\d.]+) m, random policy ([\d.]+) m", proc.stdout)
+    found = re.search(r"DrQ ([\d.]+) m, doing nothing ([\d.]+) m, random policy ([\d.]+) m", proc.stdout)
     assert found, proc.stdout
-    trained, random = map(float, found.groups())
-    assert trained < 0.75 * random, proc.stdout  # 1000 steps: typically 9-14 m against 23 m
+    trained, do_nothing, random = map(float, found.groups())
+    assert do_nothing < random, proc.stdout
+    assert trained < 0.6 * do_nothing, proc.stdout

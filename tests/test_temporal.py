@@ -152,7 +152,9 @@ def test_drq_smoke_run_saves_and_loads_with_each_encoder(name, k, tmp_path):
 def test_drq_learns_the_velocity_task_with_each_encoder(name):
     """DrQ on MovingReacher3D with 2 frames, in a tiny budget (64 points per frame, K = M = 1, 6000 steps):
     its deterministic policy beats the best single-frame policy (4.1 m), so it reads the target's velocity
-    from the two frames (the ``temporal`` experiment's longer runs: docs/results.md, "Temporal encoding")."""
+    from the two frames (the ``temporal`` experiment's longer runs: docs/results.md, "Temporal encoding").
+    Shown to fail untrained: with ``learning_starts=7000`` (no update in the 6000 steps) late fusion ended
+    at 11.84 m against the single-frame policy's 4.09 m."""
     env = gym.make("sb3_pointcloud/MovingReacher3D-v0", frame_stack=2, num_points=64, image_size=42)
     model = DrQ(
         "PointCloudPolicy",
