@@ -343,6 +343,7 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
     env.close()
     assert set(random_reference(chase, tmp_path)) == {
         "random policy (1000 episodes)",
+        "do nothing (zero action) (1000 episodes)",
         "best single-frame policy (zero velocity)",
         "oracle",
     }

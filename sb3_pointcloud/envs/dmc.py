@@ -97,6 +97,10 @@ class DMCEnv(gym.Env):
     :param environment_kwargs: passed to ``suite.load`` (e.g. ``{"flat_observation": True}``).
     """
 
+    #: restored with the RNGs by an exact resume (sb3_pointcloud.common.checkpoints): whether the task's
+    #: RandomState has been derived from this env's seed yet
+    resume_attributes = ("_task_seeded",)
+
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(

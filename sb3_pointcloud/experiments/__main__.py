@@ -110,6 +110,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--env-kwargs", nargs="*", default=[], help="KEY=VALUE env kwargs for every agent")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        help="agent steps between the checkpoints of each run (default: a tenth of its budget; 0: none); an "
+        "interrupted run continues from its last one",
+    )
     parser.add_argument("--summary-only", action="store_true", help="only rewrite the plots and tables")
     engine = parser.add_argument_group("cluster engine (docs/cluster.md)")
     engine.add_argument(
@@ -218,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
                 launcher=launcher,
                 summary_agents=all_agents,
                 first_seed=args.first_seed,
+                checkpoint_every=args.checkpoint_every,
             )
         except refusals as error:
             print(f"error: {error}", file=sys.stderr)

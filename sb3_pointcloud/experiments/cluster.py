@@ -1,13 +1,15 @@
 """The experiment runner on a cluster engine: every run a submitit job, on Slurm or in local processes.
 
 :class:`SubmititLauncher` is a :class:`~sb3_pointcloud.experiments.runner.Launcher`: the runner keeps its plan
-(seed-major order, finished runs skipped, ``--reuse``, partial runs wiped and redone, ``done.json`` written
+(seed-major order, finished runs skipped, ``--reuse``, partial runs continued from their last checkpoint or
+else redone, ``done.json`` written
 last and atomically by :func:`~sb3_pointcloud.experiments.runner.execute`, summary after the last run) and
 the launcher submits each remaining run as one job, in that order, and watches them:
 
 - a job that ends without a result (cancelled, its process killed, its node lost) is resubmitted, up to
-  ``max_retries`` times; the new job starts the run over;
-- a preempted Slurm job is requeued by submitit (:class:`RunJob` is ``Checkpointable``), so it restarts;
+  ``max_retries`` times; the new job continues the run from its last checkpoint;
+- a preempted Slurm job is requeued by submitit (:class:`RunJob` is ``Checkpointable``), and continues from
+  its last checkpoint;
 - a run that raised is a failed run (resubmitting would only raise again);
 - the launcher records its jobs in ``<out>/_jobs/<agent>/seed_<s>/jobs.json``, beside submitit's files and
   the run's log (``<job id>_0_log.out``). If the launcher itself is killed, its jobs go on; ``resume=True``
@@ -64,8 +66,9 @@ class LiveJobsError(RuntimeError):
 
 
 class RunJob(Checkpointable):
-    """One run as a submitit job. Checkpointable: on preemption submitit requeues it, and the run starts over
-    (:func:`~sb3_pointcloud.experiments.runner.execute` wipes the partial folder)."""
+    """One run as a submitit job. Checkpointable: on preemption submitit requeues it, and the run continues
+    from its last checkpoint (:func:`~sb3_pointcloud.experiments.runner.execute`; from scratch if it had
+    none yet)."""
 
     def __call__(self, spec: RunSpec) -> dict[str, Any]:
         return execute(spec)

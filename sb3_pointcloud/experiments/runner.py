@@ -8,8 +8,10 @@ Layout of ``out`` (one folder per run)::
     <out>/<agent-slug>/seed_<s>/done.json          completion marker (written last, atomically) + results
     <out>/learning_curves.png, summary.md, summary.json
 
-A run folder without ``done.json`` is a crashed or interrupted run: it is deleted and redone from scratch;
-finished runs are never redone (delete their folder to redo them). Where the runs run is a
+A run folder without ``done.json`` is a crashed or interrupted run: it continues from its last checkpoint
+(``<run>/checkpoints/``, every tenth of the budget by default, :mod:`sb3_pointcloud.common.checkpoints`)
+and ends with the bits of a run never interrupted; one without a checkpoint is deleted and redone from
+scratch. Finished runs are never redone (delete their folder to redo them). Where the runs run is a
 :class:`Launcher`: local processes (:class:`ProcessLauncher`, ``--jobs``) or a cluster engine
 (:class:`sb3_pointcloud.experiments.cluster.SubmititLauncher`, ``--cluster slurm``).
 
@@ -67,7 +69,7 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)  # atomic: a marker is either absent or complete
 
 
-def get_algo(name: str) -> type:
+def get_algo(name: str) -> Any:
     """Algorithm class by zoo name: ``"drq"`` / ``"drq_pc"`` (DrQ), ``"sac"`` or any RL Zoo algorithm."""
     if name.lower() in ("drq", "drq_pc"):
         from sb3_pointcloud.drq import DrQ
@@ -167,9 +169,22 @@ class RunSpec:
     info_keywords: tuple[str, ...] = ()
     threads: int = 1
     device: str = "cpu"
+    #: agent steps between checkpoints (``None``: a tenth of the budget; 0: none)
+    checkpoint_every: int | None = None
 
     def config(self) -> dict[str, Any]:
         return dict(agent=self.agent.to_dict(), seed=self.seed, timesteps=self.timesteps)
+
+    def checkpoint_period(self) -> int:
+        """Agent steps between checkpoints (0: none)."""
+        if self.checkpoint_every is None:
+            return default_checkpoint_every(self.timesteps)
+        return max(0, self.checkpoint_every)
+
+
+def default_checkpoint_every(timesteps: int) -> int:
+    """The default checkpoint period: a tenth of the budget (at least one step)."""
+    return max(1, timesteps // 10)
 
 
 def encoder_precision(model: Any) -> str:
@@ -181,49 +196,75 @@ def encoder_precision(model: Any) -> str:
 
 
 def execute(spec: RunSpec) -> dict[str, Any]:
-    """Train one agent for one seed into ``spec.path`` (from scratch), evaluate it and write ``done.json``.
+    """Train one agent for one seed into ``spec.path``, evaluate it and write ``done.json``.
 
     A finished run (its ``done.json`` written) is never redone or wiped: its result is returned. That is the
     case of a job that an engine requeues or repeats after the run had finished (e.g. preempted while it
-    exited); only a partial run starts over.
+    exited). A partial run with a checkpoint (:mod:`sb3_pointcloud.common.checkpoints`) continues from it
+    and ends as if never interrupted; one without a checkpoint starts over. A checkpoint of another config
+    is refused (:class:`~sb3_pointcloud.common.checkpoints.CheckpointError`), never mixed in.
     """
     import torch as th
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_pointcloud.common.checkpoints import CheckpointCallback, ResumableEnv, RunCheckpoint
 
     path = Path(spec.path)
     if is_done(path):
         return read_done(path)
     th.set_num_threads(spec.threads)
-    if path.exists():
-        shutil.rmtree(path)  # a partial run: start over
-    path.mkdir(parents=True)
     hp, settings, source = agent_hyperparams(spec.agent, spec.zoo_dir)
-    _write_json(path / "config.json", {**spec.config(), "hyperparams": hp, "hyperparams_source": source})
+    config = {**spec.config(), "hyperparams": hp, "hyperparams_source": source}
+    checkpoint = RunCheckpoint(path, config)
+    found = checkpoint.latest() if path.exists() else None
+    resumed_from: list[int] = []
+    if found is None:
+        if path.exists():
+            shutil.rmtree(path)  # a partial run without a checkpoint: start over
+        path.mkdir(parents=True)
+        _write_json(path / "config.json", config)
+    else:
+        folder, manifest = found
+        previous = json.loads((path / "config.json").read_text()) if (path / "config.json").exists() else {}
+        resumed_from = [*previous.get("resumed_from", []), manifest["step"]]
+        _write_json(path / "config.json", {**config, "resumed_from": resumed_from})
+        RunCheckpoint.truncate_monitor(folder, path / MONITOR)
+        print(f"[{run_name(spec)}] resuming from the checkpoint at step {manifest['step']}: {folder}")
 
-    from stable_baselines3.common.monitor import Monitor
+    def make() -> gym.Env:
+        return make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
 
-    env = Monitor(
-        make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"]),
-        str(path / "train"),
-        info_keywords=spec.info_keywords,
+    monitor = Monitor(
+        make(), str(path / "train"), info_keywords=spec.info_keywords, override_existing=not found
     )
+    env = ResumableEnv(monitor)
+    algo = get_algo(spec.agent.algo)
     policy = hp.pop("policy", "MlpPolicy")
-    model = get_algo(spec.agent.algo)(policy, env, seed=spec.seed, device=spec.device, verbose=0, **hp)
-    callback, eval_env = None, None  # type: tuple[Any, gym.Env | None]
+    eval_callback, eval_env = None, None  # type: tuple[Any, gym.Env | None]
     if spec.eval_every > 0 and spec.eval_episodes > 0:
-        from stable_baselines3.common.callbacks import EvalCallback
-
-        eval_env = Monitor(make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"]))
+        eval_env = Monitor(make())
         eval_env.reset(seed=EVAL_SEED)
-        callback = EvalCallback(
-            model._wrap_env(eval_env, verbose=0),  # as the training env (VecTransposeImage for images)
+        eval_callback = EvalCallback(
+            algo._wrap_env(eval_env, verbose=0),  # as the training env (VecTransposeImage for images)
             n_eval_episodes=spec.eval_episodes,
             eval_freq=max(1, round(spec.timesteps * spec.eval_every)),
             log_path=str(path),  # evaluations.npz: timesteps, results (episode returns), ep_lengths
             deterministic=True,
             verbose=0,
         )
+    if found is None:
+        model = algo(policy, env, seed=spec.seed, device=spec.device, verbose=0, **hp)
+    else:
+        model = checkpoint.resume(algo, found[0], env, eval_callback, monitor, device=spec.device)
+    callbacks = [] if eval_callback is None else [eval_callback]
+    every = spec.checkpoint_period()
+    if every > 0:
+        callbacks.append(CheckpointCallback(checkpoint, every, eval_callback, monitor))
     start = time.perf_counter()
-    model.learn(spec.timesteps, callback=callback)
+    model.learn(
+        spec.timesteps - model.num_timesteps, callback=CallbackList(callbacks), reset_num_timesteps=not found
+    )
     wall = time.perf_counter() - start
     model.save(path / "model.zip")
     env.close()
@@ -233,23 +274,26 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         seed=spec.seed,
         timesteps=spec.timesteps,
         wall_s=wall,
-        steps_per_s=spec.timesteps / wall,
+        steps_per_s=(spec.timesteps - (resumed_from[-1] if resumed_from else 0)) / wall,
         final_train_return=final_training_return(path / MONITOR, spec.final_window),
         hyperparams_source=source,
         encoder_precision=encoder_precision(model),
     )
+    if resumed_from:
+        result["resumed_from"] = resumed_from  # wall_s and steps_per_s: the last part of the run alone
     if spec.eval_episodes > 0:
         last = periodic_evaluations(path)
         if last is not None and last["timesteps"][-1] == spec.timesteps and not spec.info_keywords:
             # the last periodic evaluation was at the end of training: the same deterministic policy
             result.update(eval_return=float(last["mean"][-1]), eval_return_std=float(last["std"][-1]))
         else:
-            env_ = eval_env or make_env(spec.agent.env_id, settings["env_kwargs"], settings["env_wrapper"])
+            env_ = eval_env or make()
             result.update(evaluate(model, env_, spec.eval_episodes, info_keywords=spec.info_keywords))
             env_.close()
     if eval_env is not None:
         eval_env.close()
     _write_json(path / DONE, result)
+    checkpoint.clear()  # a finished run needs none
     return result
 
 
@@ -299,8 +343,9 @@ class Launcher:
     """Where :func:`run_experiment` runs its runs: a strategy object.
 
     :func:`run_experiment` keeps the plan (seed-major order, finished runs skipped, identical runs reused,
-    partial runs redone from scratch by :func:`execute`, which writes ``done.json`` atomically, the summary
-    once every run is over); a launcher only executes the runs it is given and reports each one.
+    partial runs continued from their checkpoint or redone from scratch by :func:`execute`, which writes
+    ``done.json`` atomically, the summary once every run is over); a launcher only executes the runs it is
+    given and reports each one.
     """
 
     def threads_per_run(self) -> int:
@@ -362,6 +407,7 @@ def plan_runs(
     threads: int = 1,
     device: str = "cpu",
     first_seed: int = 0,
+    checkpoint_every: int | None = None,
 ) -> list[RunSpec]:
     """Every agent x seed (``first_seed .. seeds - 1``) of ``exp`` as a :class:`RunSpec`, seed-major (all
     agents' first seed first)."""
@@ -378,6 +424,7 @@ def plan_runs(
             info_keywords=tuple(exp.info_keywords),
             threads=threads,
             device=device,
+            checkpoint_every=checkpoint_every,
         )
         for seed in range(first_seed, seeds)
         for agent in exp.agents
@@ -397,6 +444,7 @@ def run_experiment(
     launcher: Launcher | None = None,
     summary_agents: Sequence[AgentConfig] | None = None,
     first_seed: int = 0,
+    checkpoint_every: int | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) every agent x seed of ``exp`` and write the learning curves and summary.
 
@@ -419,6 +467,8 @@ def run_experiment(
         :func:`with_finished_agents`), so a grid run in parts keeps one summary.
     :param first_seed: run only seeds ``first_seed .. seeds - 1`` (the lower ones ran elsewhere, or are to
         run elsewhere); the summary still covers every finished seed below ``seeds``.
+    :param checkpoint_every: agent steps between the checkpoints of each run (default: a tenth of its
+        budget; 0: none). A partial run with a checkpoint continues from it (:func:`execute`).
     :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "summary": ...}``.
     """
     out = Path(out)
@@ -428,7 +478,7 @@ def run_experiment(
     threads = launcher.threads_per_run()
     if not 0 <= first_seed < seeds:
         raise ValueError(f"first_seed must be in [0, seeds = {seeds}), got {first_seed}")
-    specs = plan_runs(exp, out, seeds, timesteps, zoo_dir, threads, device, first_seed)
+    specs = plan_runs(exp, out, seeds, timesteps, zoo_dir, threads, device, first_seed, checkpoint_every)
     status: dict[str, list[str]] = {"ran": [], "skipped": [], "reused": [], "failed": []}
     todo = []
     for spec in specs:
