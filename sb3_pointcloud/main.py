@@ -27,6 +27,13 @@ import numpy as np
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_pointcloud  # noqa: F401  (registers envs and policies)
+from sb3_pointcloud.common.checkpoints import (
+    CheckpointCallback,
+    CheckpointError,
+    ResumableEnv,
+    RunCheckpoint,
+    default_checkpoint_every,
+)
 from sb3_pointcloud.common.plotting import plot_learning_curves
 from sb3_pointcloud.common.reference_policies import RandomPolicy, ZeroActionPolicy
 from sb3_pointcloud.drq import DrQ
@@ -128,6 +135,16 @@ def main(argv: list[str] | None = None) -> dict:
         "--net-arch", type=int, nargs="+", default=None, help="actor/critic hidden sizes (DrQ: 1024 1024)"
     )
     parser.add_argument("--image-size", type=int, default=None, help="camera side in pixels")
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        help="steps between checkpoints (default: a tenth of --timesteps; 0: none). An interrupted run "
+        "(Ctrl-C, a kill) continues from its last checkpoint when run again with the same arguments",
+    )
+    parser.add_argument(
+        "--fresh", action="store_true", help="start over, deleting an interrupted run's checkpoints"
+    )
     args = parser.parse_args(argv)
 
     args.output.mkdir(parents=True, exist_ok=True)
@@ -141,17 +158,47 @@ def main(argv: list[str] | None = None) -> dict:
     if args.learning_starts is not None:
         hyperparams["learning_starts"] = args.learning_starts
     env_kwargs = {"obs_mode": args.obs_mode, "image_size": sizes["image_size"]}
-    env = Monitor(gym.make(REACHER3D_ID, **env_kwargs), str(args.output / "train"))
-    model = DrQ(
-        policy,
-        env,
-        seed=args.seed,
-        tensorboard_log=str(args.output / "tensorboard"),
-        verbose=0,
-        **hyperparams,
+    config = dict(timesteps=args.timesteps, seed=args.seed, env_kwargs=env_kwargs, hyperparams=hyperparams)
+    checkpoint = RunCheckpoint(args.output, config)
+    if args.fresh:
+        checkpoint.clear()
+    try:
+        found = checkpoint.latest()
+    except CheckpointError as error:
+        raise SystemExit(f"error: {error}\n(or pass --fresh to start over)") from None
+    monitor_csv = args.output / f"train.{Monitor.EXT}"
+    if found is None:
+        (args.output / "summary.json").unlink(missing_ok=True)
+    else:
+        RunCheckpoint.truncate_monitor(found[0], monitor_csv)
+        print(f"resuming the interrupted run from its checkpoint at step {found[1]['step']}: {found[0]}")
+    monitor = Monitor(
+        gym.make(REACHER3D_ID, **env_kwargs), str(args.output / "train"), override_existing=not found
     )
+    env = ResumableEnv(monitor)
+    if found is None:
+        model = DrQ(
+            policy,
+            env,
+            seed=args.seed,
+            tensorboard_log=str(args.output / "tensorboard"),
+            verbose=0,
+            **hyperparams,
+        )
+    else:
+        model = checkpoint.resume(DrQ, found[0], env, monitor=monitor)
+    every = (
+        default_checkpoint_every(args.timesteps) if args.checkpoint_every is None else args.checkpoint_every
+    )
+    callback = CheckpointCallback(checkpoint, every, monitor=monitor) if every > 0 else None
     start = time.perf_counter()
-    model.learn(args.timesteps, progress_bar=not args.no_progress_bar, tb_log_name=f"drq_{args.obs_mode}")
+    model.learn(
+        args.timesteps - model.num_timesteps,
+        callback=callback,
+        progress_bar=not args.no_progress_bar,
+        tb_log_name=f"drq_{args.obs_mode}",
+        reset_num_timesteps=not found,
+    )
     train_minutes = (time.perf_counter() - start) / 60
     model.save(args.output / "drq_reacher3d")
 
@@ -181,7 +228,10 @@ def main(argv: list[str] | None = None) -> dict:
         "learning_curve": str(figure),
         "tensorboard": str(args.output / "tensorboard"),
     }
+    if found is not None:
+        summary["resumed_from"] = found[1]["step"]  # train_minutes: the part after it
     (args.output / "summary.json").write_text(json.dumps(summary, indent=2))
+    checkpoint.clear()  # a finished run needs none
     episodes = f"{args.eval_episodes} evaluation episodes"
     print(f"\nReacher3D after {args.timesteps} steps ({train_minutes:.1f} min of training; {episodes}):")
     print(

@@ -296,3 +296,53 @@ def test_checkpoint_keep_and_period_are_checked(tmp_path):
         RunCheckpoint(tmp_path, {}, keep=0)
     with pytest.raises(ValueError, match="every"):
         CheckpointCallback(RunCheckpoint(tmp_path, {}), every=0)
+
+
+# --- the main job -----------------------------------------------------------------------------------------
+
+MAIN_KILLER = KILLER.replace(
+    "from sb3_pointcloud.experiments.runner import execute", "from sb3_pointcloud.main import main"
+)
+MAIN_KILLER = MAIN_KILLER.replace('spec = pickle.loads(open(sys.argv[1], "rb").read())\n', "")
+MAIN_KILLER = MAIN_KILLER.replace("execute(spec)", "main(sys.argv[3:])")
+MAIN_ARGS = [
+    "--timesteps", "120", "--learning-starts", "20", "--eval-episodes", "10", "--no-progress-bar",
+    "--batch-size", "8", "--net-arch", "16", "--checkpoint-every", "30",
+]  # fmt: skip
+
+
+def run_main(output: Path, kill_at: int = 0, *extra: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    command = [
+        sys.executable,
+        "-c",
+        MAIN_KILLER,
+        "-",
+        str(kill_at),
+        *MAIN_ARGS,
+        *extra,
+        "--output",
+        str(output),
+    ]
+    return subprocess.run(command, env=env, capture_output=True, text=True)
+
+
+def test_the_main_job_killed_and_run_again_continues_exactly(tmp_path):
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    assert run_main(tmp_path / "straight").returncode == 0
+    assert run_main(tmp_path / "run", 77).returncode == -signal.SIGKILL
+    # other arguments: refused, nothing lost
+    refused = run_main(tmp_path / "run", 0, "--seed", "1")
+    assert refused.returncode == 1 and "another run config" in refused.stderr and "--fresh" in refused.stderr
+    resumed = run_main(tmp_path / "run")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resuming the interrupted run from its checkpoint at step 60" in resumed.stdout
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    straight = json.loads((tmp_path / "straight" / "summary.json").read_text())
+    assert summary["resumed_from"] == 60 and summary["final_mean_distance"] == straight["final_mean_distance"]
+    _, a, _ = load_from_zip_file(tmp_path / "run" / "drq_reacher3d.zip")
+    _, b, _ = load_from_zip_file(tmp_path / "straight" / "drq_reacher3d.zip")
+    assert all(th.equal(x, y) for x, y in zip(_tensors(a), _tensors(b), strict=True))
+    assert monitor_rows(tmp_path / "run") == monitor_rows(tmp_path / "straight")
+    assert not (tmp_path / "run" / CHECKPOINTS).exists()

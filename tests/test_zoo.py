@@ -296,6 +296,36 @@ def test_shipped_pointpatch_file_trains_the_velocity_task_with_pointpatch_st(tmp
     assert isinstance(extractor, SpatioTemporalPointPatchExtractor) and extractor.layout.frame_stack == 2
 
 
+def test_save_freq_and_i_continue_a_run_with_its_checkpoints_replay_buffer(zoo_dir: Path) -> None:
+    """``--save-freq 40 --save-replay-buffer``: every checkpoint gets its replay buffer; ``-i`` on the first
+    one continues from that model and that buffer, not the end-of-run buffer (80 transitions). SB3's
+    ``CheckpointCallback`` saves in ``on_step``, before the step's own transition is stored: 39 of them."""
+    import pickle
+
+    _run(["-m", "rl_zoo3.train", *TRAIN, "-n", "80", "--save-freq", "40", "--save-replay-buffer"], zoo_dir)
+    run = zoo_dir / "logs" / "drq_pc" / "sb3_pointcloud-ZooTinyCloud-v0_1"
+    assert (run / "rl_model_40_steps.zip").exists() and (run / "rl_model_replay_buffer_40_steps.pkl").exists()
+    out = _run(
+        [
+            "-m",
+            "rl_zoo3.train",
+            *TRAIN,
+            "-n",
+            "40",
+            "--save-replay-buffer",
+            "-i",
+            str(run / "rl_model_40_steps.zip"),
+        ],
+        zoo_dir,
+    )
+    assert (
+        "Loading the replay buffer of this checkpoint" in out and "rl_model_replay_buffer_40_steps.pkl" in out
+    )
+    continued = zoo_dir / "logs" / "drq_pc" / "sb3_pointcloud-ZooTinyCloud-v0_2" / "replay_buffer.pkl"
+    with open(continued, "rb") as f:
+        assert pickle.load(f).size() == 39 + 40  # the checkpoint's transitions, then the new ones
+
+
 def test_explicit_entry_without_hook(zoo_dir: Path) -> None:
     """``python -m sb3_pointcloud.zoo train`` registers by itself (hook disabled)."""
     out = _run(

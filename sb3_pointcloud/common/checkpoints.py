@@ -72,6 +72,11 @@ EVAL_CALLBACK_STATE = (
 _SCANNED_MODULES = ("sb3_pointcloud", "gymnasium", "dm_control", "shimmy", "stable_baselines3", "mani_skill")
 
 
+def default_checkpoint_every(timesteps: int) -> int:
+    """The default checkpoint period: a tenth of the budget (at least one step)."""
+    return max(1, timesteps // 10)
+
+
 class CheckpointError(RuntimeError):
     """No checkpoint of a run can be resumed (all corrupt, or of another format), or its config differs."""
 
@@ -302,7 +307,7 @@ def latest_checkpoint(run_dir: str | os.PathLike) -> tuple[Path, dict[str, Any]]
 def _stable(value: Any) -> Any:
     """A JSON form of a config value that is the same in every process (``str`` of an object would hold its
     address): a class or function by its qualified name, another object by its type and attributes."""
-    if isinstance(value, type) or callable(value) and hasattr(value, "__qualname__"):
+    if isinstance(value, type) or (callable(value) and hasattr(value, "__qualname__")):
         return f"{value.__module__}.{value.__qualname__}"
     if hasattr(value, "__dict__"):
         return {"type": f"{type(value).__module__}.{type(value).__qualname__}", **vars(value)}

@@ -37,6 +37,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sb3_pointcloud.common.checkpoints import default_checkpoint_every
 from sb3_pointcloud.common.reference_policies import RandomPolicy, ZeroActionPolicy
 from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, agent_hyperparams
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
@@ -180,11 +181,6 @@ class RunSpec:
         if self.checkpoint_every is None:
             return default_checkpoint_every(self.timesteps)
         return max(0, self.checkpoint_every)
-
-
-def default_checkpoint_every(timesteps: int) -> int:
-    """The default checkpoint period: a tenth of the budget (at least one step)."""
-    return max(1, timesteps // 10)
 
 
 def encoder_precision(model: Any) -> str:

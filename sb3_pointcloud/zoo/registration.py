@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import copy
 import functools
+import os
+import re
 import sys
 import types
 from collections.abc import Callable
@@ -203,6 +205,47 @@ def _create_envs_wrapper(original: Callable) -> Callable:
     return create_envs
 
 
+def _create_callbacks_wrapper(original: Callable) -> Callable:
+    """``--save-freq N --save-replay-buffer`` for our algorithms: each ``rl_model_<n>_steps.zip`` gets its
+    replay buffer beside it (``rl_model_replay_buffer_<n>_steps.pkl``; RL Zoo alone saves the buffer only
+    when the run ends or is stopped with Ctrl-C), so that ``-i`` on a checkpoint of a killed run continues
+    with the transitions it had."""
+
+    def create_callbacks(self: Any) -> None:
+        original(self)
+        if not (_is_ours(self) and self.save_replay_buffer):
+            return
+        from stable_baselines3.common.callbacks import CheckpointCallback
+
+        for callback in self.callbacks:
+            if type(callback) is CheckpointCallback:
+                callback.save_replay_buffer = True
+
+    return create_callbacks
+
+
+def _load_pretrained_agent_wrapper(original: Callable) -> Callable:
+    """``-i logs/.../rl_model_<n>_steps.zip``: the replay buffer of that checkpoint, where there is one, not
+    the ``replay_buffer.pkl`` of the run's end (RL Zoo reads only that one, from the model's folder)."""
+
+    def load_pretrained_agent(self: Any, hyperparams: dict[str, Any], env: Any) -> Any:
+        model = original(self, hyperparams, env)
+        if not _is_ours(self):
+            return model
+        match = re.fullmatch(r"(.*)_(\d+)_steps\.zip", os.path.basename(self.trained_agent))
+        if match is not None:
+            buffer = os.path.join(
+                os.path.dirname(self.trained_agent),
+                f"{match.group(1)}_replay_buffer_{match.group(2)}_steps.pkl",
+            )
+            if os.path.exists(buffer):
+                print(f"Loading the replay buffer of this checkpoint: {buffer}")
+                model.load_replay_buffer(buffer)
+        return model
+
+    return load_pretrained_agent
+
+
 def on_exp_manager_imported(exp_manager: types.ModuleType) -> None:
     """Wrap ``ExperimentManager`` methods (for our algorithms and envs only)."""
     manager_cls = exp_manager.ExperimentManager
@@ -210,6 +253,8 @@ def on_exp_manager_imported(exp_manager: types.ModuleType) -> None:
     _wrap_once(manager_cls, "objective", _objective_wrapper)
     _wrap_once(manager_cls, "_preprocess_hyperparams", _preprocess_hyperparams_wrapper)
     _wrap_once(manager_cls, "hyperparameters_optimization", _hyperparameters_optimization_wrapper)
+    _wrap_once(manager_cls, "create_callbacks", _create_callbacks_wrapper)
+    _wrap_once(manager_cls, "_load_pretrained_agent", _load_pretrained_agent_wrapper)
 
 
 def register_zoo() -> None:
