@@ -245,8 +245,9 @@ def test_slurm_resources_logs_status_and_failures(slurm, tmp_path, fast_zoo_dir)
 @pytest.mark.slow
 @needs_slurm
 def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
-    """Cancel a job and kill a worker mid-run, kill the launcher, preempt a job: after ``--resume``, the
-    summary of the uninterrupted grid, and no finished run redone."""
+    """Cancel a job and kill a worker mid-run, kill the launcher, preempt a job once it has a checkpoint:
+    after ``--resume``, the summary of the uninterrupted grid, the preempted run continued from its
+    checkpoint, and no finished run redone."""
     ref, out = tmp_path / "reference", tmp_path / "faulty"
     assert main([*REACHER_GRID, "--out", str(ref)]) == 0
     for agent in ("sac-pointnet", "drq-pointnet"):
@@ -292,6 +293,12 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
             "the second job of SAC PointNet seed 1 to train",
             launcher=launcher,
         )
+        # ... once it has written a checkpoint, which the requeued job continues from
+        wait_for(
+            lambda: any((run / "checkpoints").glob("step_*/checkpoint.json")),
+            "a checkpoint of SAC PointNet seed 1",
+            launcher=launcher,
+        )
         preempted = jobs_of(out, "sac-pointnet", 1)[-1]["job_id"]
         subprocess.run(["scancel", "--signal=USR2", preempted], check=True)
         wait_for(lambda: squeue_state(preempted) == "PENDING", "the preempted job to be requeued")
@@ -307,7 +314,7 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
     finally:
         if launcher.poll() is None:
             launcher.kill()
-    # Slurm holds a requeued job for 2 minutes (BeginTime): release it now, the run starts over
+    # Slurm holds a requeued job for 2 minutes (BeginTime): release it now, the run continues
     subprocess.run(["scontrol", "update", f"JobId={preempted}", "StartTime=now"], check=True)
     done_before = (out / "drq-pointnet" / "seed_0" / DONE).stat().st_mtime_ns
     attempts = {(a, s): len(jobs_of(out, a, s)) for a in ("sac-pointnet", "drq-pointnet") for s in (0, 1)}
@@ -331,6 +338,10 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
     log = (out / JOBS_DIR / "sac-pointnet" / "seed_1" / f"{preempted}_0_log.out").read_text()
     assert "this job is preempted" in log and f"Requeued job {preempted}" in log
     assert log.count("Job completed successfully") == 1
+    # the preempted job continued from its checkpoint, not from step 0
+    resumed_from = json.loads((run / DONE).read_text())["resumed_from"]
+    assert resumed_from and 0 < resumed_from[-1] < 400, resumed_from
+    assert f"resuming from the checkpoint at step {resumed_from[-1]}" in log
     assert (out / "learning_curves.png").stat().st_size > 1000
     assert rows_without_timing(out) == rows_without_timing(ref)
 
