@@ -28,7 +28,19 @@ nav:
   - ManiSkill3: maniskill.md
   - RL Zoo and Optuna: zoo.md
   - Visualisation: visualization.md
-  - Results: results.md
+  - Results:
+      - At a glance: results.md
+      - Reacher3D: experiments/reacher3d.md
+      - Robustness: experiments/robustness.md
+      - Augmentation and sparse conv: experiments/augmentation.md
+      - More augmentations: experiments/more_augmentations.md
+      - Max-pool: experiments/maxpool.md
+      - DMC point counts: experiments/dmc_points.md
+      - Temporal encoding: experiments/temporal.md
+      - PlaNet-100k: experiments/planet100k.md
+      - bf16: experiments/bf16.md
+      - GPU-sized: experiments/gpu_sized.md
+      - The grid on a cluster: experiments/cluster_grid.md
   - Experiments on a cluster: cluster.md
   - Troubleshooting: troubleshooting.md
   - API reference: api.md

@@ -1,8 +1,11 @@
 """Checkpoints of a whole off-policy run, and an exact resume from them.
 
 A run interrupted by Ctrl-C, a kill, the end of a session or a Slurm preemption continues from its last
-checkpoint and ends with the same bits as the run that was never interrupted (on CPU, in fp32 and bf16
-alike: every op here is deterministic at a fixed thread count).
+checkpoint and ends with the same bits as the run that was never interrupted. That is tested on CPU in fp32
+(``tests/test_checkpoints.py``), where every op is deterministic at a fixed thread count. CPU bf16 kernels
+are too, but untested here (no bf16 CPU in CI). On CUDA, kernels with atomics (the sparse conv's
+scatter-max, ``index_add``) are not deterministic: there a resumed run continues the same run statistically,
+not to the bit.
 
 **What a checkpoint holds** (one folder ``checkpoints/step_<n>/``, written in full, fsync'd, then renamed
 into place; the last two are kept):
