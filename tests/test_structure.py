@@ -128,19 +128,28 @@ def test_the_extractor_registry_is_one_literal_filled_by_no_import():
     assert not writers, f"{writers} touch the registry"
 
 
-def test_the_shipped_zoo_files_are_the_repository_ones():
-    """The package reads its own copy (package data); it must equal ``zoo_hyperparams/`` file by file."""
-    from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR
+def test_the_zoo_files_live_in_one_place():
+    """``zoo_hyperparams/`` is the one copy of the zoo files in the repository; a checkout (and an editable
+    install) reads it in place, a wheel gets a copy made at build time (checked by the wheel test)."""
+    from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, SOURCE_ZOO_DIR
 
-    shipped = sorted(p.name for p in DEFAULT_ZOO_DIR.glob("*.yml"))
-    top_level = sorted(p.name for p in (ROOT / "zoo_hyperparams").glob("*.yml"))
-    assert shipped == top_level and "drq_pc.yml" in shipped
-    different = [
-        name
-        for name in shipped
-        if not filecmp.cmp(DEFAULT_ZOO_DIR / name, ROOT / "zoo_hyperparams" / name, False)
-    ]
-    assert not different, f"copy zoo_hyperparams/{different} to {DEFAULT_ZOO_DIR}"
+    assert DEFAULT_ZOO_DIR == SOURCE_ZOO_DIR == ROOT / "zoo_hyperparams"
+    names = sorted(p.name for p in SOURCE_ZOO_DIR.glob("*.yml"))
+    assert "drq_pc.yml" in names
+    tracked = subprocess.run(
+        ["git", "ls-files", "*.yml"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.split()
+    elsewhere = [p for p in tracked if Path(p).name in names and Path(p).parent != Path("zoo_hyperparams")]
+    assert not elsewhere, f"second copies of zoo files: {elsewhere}"
+
+
+def test_the_experiment_catalogue_is_one_short_module_per_family():
+    """One module per experiment family, each readable in one sitting, assembled in ``configs``."""
+    catalogue = PACKAGE / "experiments" / "catalogue"
+    families = {p.stem for p in catalogue.glob("*.py")} - {"__init__"}
+    assert families == {"common", "reacher3d", "temporal", "dmc", "planet100k", "maniskill"}
+    for path in [*catalogue.glob("*.py"), PACKAGE / "experiments" / "configs.py"]:
+        assert len(path.read_text().splitlines()) <= 300, path
 
 
 def test_no_python_copy_of_the_paper_hyperparameters():
@@ -214,3 +223,7 @@ def test_the_wheel_works_installed_outside_the_repository(tmp_path):
     done = json.loads((work / "runs" / "tiny" / "drq-pointnet" / "seed_0" / "done.json").read_text())
     shipped = site / "sb3_pointcloud" / "zoo" / "hyperparams" / "drq_pc.yml"
     assert done["hyperparams_source"] == f"{shipped}:sb3_pointcloud/Reacher3D-pointcloud-v0"
+    # the wheel's zoo files: a copy of zoo_hyperparams/, file by file
+    repository = sorted((ROOT / "zoo_hyperparams").glob("*.yml"))
+    assert sorted(p.name for p in shipped.parent.glob("*.yml")) == [p.name for p in repository]
+    assert all(filecmp.cmp(p, shipped.parent / p.name, False) for p in repository)

@@ -20,10 +20,14 @@ from torch import nn
 if TYPE_CHECKING:
     from sb3_pointcloud.experiments.schema import AgentConfig
 
-#: The zoo files shipped with the package (package data, as RL Zoo ships its ``hyperparams/``): the same files
-#: as ``zoo_hyperparams/`` at the repository root (``tests/test_package.py`` checks they are identical), so an
-#: installed wheel reads the same hyperparameters as a checkout.
-DEFAULT_ZOO_DIR = Path(__file__).resolve().parents[1] / "zoo" / "hyperparams"
+#: The one copy of the zoo files in the repository: ``zoo_hyperparams/`` at its root (what RL Zoo users pass
+#: as ``--conf-file``), read in place by a checkout or an editable install
+SOURCE_ZOO_DIR = Path(__file__).resolve().parents[2] / "zoo_hyperparams"
+#: A wheel's copy of them, made at build time (``sb3_pointcloud/zoo/_build.py``; package data, as RL Zoo ships
+#: its ``hyperparams/``), so an installed wheel reads the same hyperparameters as a checkout
+PACKAGED_ZOO_DIR = Path(__file__).resolve().parents[1] / "zoo" / "hyperparams"
+#: The zoo files this installation reads: the repository's where there is one, else the wheel's
+DEFAULT_ZOO_DIR = SOURCE_ZOO_DIR if SOURCE_ZOO_DIR.is_dir() else PACKAGED_ZOO_DIR
 
 
 def find_entry(
