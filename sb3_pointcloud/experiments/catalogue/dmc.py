@@ -20,7 +20,6 @@ from sb3_pointcloud.experiments.catalogue.temporal import (
 from sb3_pointcloud.experiments.hyperparams import merge_overrides
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
-# ----------------------------------------------------------------------------------------------- DMC
 #: Where the paper finds point clouds trailing images and blames frame stacking
 TEMPORAL_DMC_TASKS = (("cheetah", "run"), ("walker", "walk"))
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 from sb3_pointcloud.experiments.catalogue.reacher3d import augmentation_override
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
-# ------------------------------------------------------------------------------------------ ManiSkill
 #: The paper's ManiSkill tasks that ManiSkill3 has (PushChair and MoveBucket exist in ManiSkill2 only).
 MANISKILL_TASKS = ("OpenCabinetDrawer", "OpenCabinetDoor")
 #: Not in our copy of the paper (its figure axes are missing): the budget of ``maniskill_drq_pc.yml``.

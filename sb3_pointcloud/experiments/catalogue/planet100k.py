@@ -26,7 +26,6 @@ from sb3_pointcloud.experiments.catalogue.temporal import (
 from sb3_pointcloud.experiments.hyperparams import merge_overrides
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
-# --------------------------------------------------------------------------------------- PlaNet-100k
 #: The field's small DMC budget (PlaNet-100k): 100k simulator steps per task, i.e. ``100k / action repeat``
 #: agent steps, evaluated over 10 deterministic episodes every 10% of the budget.
 PLANET100K_SIM_STEPS = 100_000

@@ -19,7 +19,6 @@ from sb3_pointcloud.experiments.hyperparams import merge_overrides
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
 
-# ------------------------------------------------------------------------------------------- Reacher3D
 def zoo_file(obs_mode: str) -> str:
     """Zoo file of the DrQ agents: ``drq_pc.yml`` for point clouds, ``drq.yml`` for images."""
     return "drq_pc.yml" if obs_mode == "pointcloud" else "drq.yml"

@@ -16,7 +16,6 @@ from sb3_pointcloud.experiments.hyperparams import merge_overrides
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 
 
-# ---------------------------------------------------------------------------------------------- temporal
 def frames_label(k: int) -> str:
     """``"1 frame"``, ``"2 frames"``...: the frame count in agent labels."""
     return f"{k} frame{'s' if k > 1 else ''}"
