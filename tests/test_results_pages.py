@@ -95,3 +95,13 @@ def test_every_figure_and_page_a_page_links_exists():
                 if not (page.parent / target).exists():
                     missing.append(f"{page.relative_to(ROOT)}: {target}")
     assert not missing, missing
+
+
+def test_the_readme_and_the_docs_name_every_extractor():
+    from sb3_pointcloud.common.extractors import EXTRACTORS
+
+    readme = (ROOT / "README.md").read_text()
+    algorithms = (DOCS / "algorithms.md").read_text()
+    for name in EXTRACTORS:
+        assert f"| `{name}` |" in readme, name
+        assert f"| `{name}` |" in algorithms, name
