@@ -230,6 +230,7 @@ def make_dmc(
     num_points: int | None = None,
     include_state: bool = False,
     crop: tuple[Sequence[float], Sequence[float]] | None = None,
+    stack_origin: str = "each",
     **kwargs: Any,
 ) -> gym.Env:
     """A PlaNet DMC task in any observation mode (the entry point of ``sb3_pointcloud/dmc-*-v0``).
@@ -246,6 +247,10 @@ def make_dmc(
     :param crop: ``pointcloud`` mode: ``(low, high)`` corners of a world box; points outside it are
         dropped before the ground split. E.g. reacher's arena walls, 60% of its agent points under the
         paper's settings: ``crop=ARENA_CROPS["reacher"]`` (:data:`~sb3_pointcloud.envs.ids.ARENA_CROPS`).
+    :param stack_origin: ``pointcloud`` mode: ``"each"`` stacked frame centred on its own camera (the paper's
+        code; cheetah's and walker's cameras follow the body, so this removes most of its motion between the
+        frames) or all in the ``"newest"`` frame's origin, which keeps it (issue 45). cartpole's and
+        ball_in_cup's fixed cameras give the same clouds either way.
     :param kwargs: passed to :class:`DMCEnv`.
     """
     check_obs_mode(obs_mode)
@@ -254,7 +259,7 @@ def make_dmc(
         raise ValueError(f"crop only applies to obs_mode='pointcloud', got obs_mode={obs_mode!r}")
     env = DMCEnv(domain, task, obs_mode="state" if obs_mode == "pointcloud" else obs_mode, **kwargs)
     processor = dmc_processor(domain, task, frame, num_points, crop) if obs_mode == "pointcloud" else None
-    return wrap_observation(env, obs_mode, processor, frame_stack, include_state)
+    return wrap_observation(env, obs_mode, processor, frame_stack, include_state, stack_origin)
 
 
 def _default_num_points(env_kwargs: dict[str, Any]) -> int:

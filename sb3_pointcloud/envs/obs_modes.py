@@ -122,6 +122,7 @@ def wrap_observation(
     processor: PointCloudProcessor | None = None,
     frame_stack: int = 1,
     include_state: bool = False,
+    stack_origin: str = "each",
 ) -> gym.Env:
     """Finish an env built in its base mode: add the point-cloud wrapper (``pointcloud`` mode, ``env``
     must then be in ``state`` mode) and frame stacking.
@@ -131,6 +132,8 @@ def wrap_observation(
     :param processor: the point-cloud post-processing (``pointcloud`` mode only).
     :param frame_stack: number of frames to stack (1: none).
     :param include_state: ``pointcloud`` mode: observe ``Dict(points, state)``.
+    :param stack_origin: ``pointcloud`` mode: ``"each"`` frame in its own coordinate origin (the paper's
+        code), or all in the ``"newest"`` frame's (see :class:`PointCloudFrameStack`).
     """
     check_obs_mode(obs_mode)
     frame_stack = check_frame_stack(frame_stack)
@@ -138,7 +141,9 @@ def wrap_observation(
         if processor is None:
             raise ValueError("pointcloud mode needs a PointCloudProcessor")
         env = PointCloudObservation(env, processor, include_state=include_state)
-        return PointCloudFrameStack(env, frame_stack) if frame_stack > 1 else env
+        return PointCloudFrameStack(env, frame_stack, stack_origin) if frame_stack > 1 else env
+    if stack_origin != "each":
+        raise ValueError("stack_origin is only meaningful for obs_mode='pointcloud'")
     if include_state:
         raise ValueError("include_state is only meaningful for obs_mode='pointcloud'")
     return ChannelFrameStack(env, frame_stack) if frame_stack > 1 else env

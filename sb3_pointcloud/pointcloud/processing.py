@@ -301,6 +301,9 @@ class ProcessedCloud:
     :param groups: ``(N,)`` group index of each output point (into ``group_names``).
     :param counts: points per group *before* sampling (after clipping and filtering).
     :param empty: the cloud had no valid point; ``points`` is then all zeros.
+    :param origin: the world position of the cloud's coordinate origin: zeros in the ``"world"`` frame, the
+        camera's ``(x, y, 0)`` in ``"camera_xy"`` (what frame stacking needs to put several instants in one
+        origin).
     """
 
     points: np.ndarray
@@ -309,6 +312,7 @@ class ProcessedCloud:
     counts: dict[str, int]
     num_invalid: int
     empty: bool
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.float32))
 
 
 @dataclass
@@ -372,10 +376,13 @@ class PointCloudProcessor:
         index = self.sampler.indices(cloud, rng)
         points = np.zeros(self.layout.shape, dtype=np.float32)
         groups = np.full(self.num_points, -1, dtype=np.int64)
+        origin = np.zeros(3, dtype=np.float32)
+        if self.frame == "camera_xy" and len(cloud.camera_positions):
+            origin[:2] = cloud.camera_positions[0, :2]
         if len(index):
             xyz = cloud.xyz.take(index, axis=0)
             if self.frame == "camera_xy":
-                xyz -= np.array([*cloud.camera_positions[0, :2], 0.0], dtype=np.float32)
+                xyz -= origin
             points[:, 0:3] = xyz
             points[:, 3:6] = cloud.rgb.take(index, axis=0)
             groups = cloud.groups.take(index)
@@ -383,5 +390,5 @@ class PointCloudProcessor:
                 if name in cloud.group_names:
                     points[:, 6 + j] = groups == cloud.group_names.index(name)
         return ProcessedCloud(
-            points, groups, cloud.group_names, cloud.counts(), cloud.num_invalid, not len(index)
+            points, groups, cloud.group_names, cloud.counts(), cloud.num_invalid, not len(index), origin
         )

@@ -35,21 +35,55 @@ def stack_frames(frames: Sequence[np.ndarray]) -> np.ndarray:
 
 class FrameStacker:
     """Rolling stack of the last ``k`` clouds; :meth:`reset` fills it with copies of the first frame, so a
-    stack never mixes two episodes."""
+    stack never mixes two episodes.
 
-    def __init__(self, num_frames: int):
+    :param num_frames: ``k``.
+    :param common_origin: express every stacked frame in one origin, the newest frame's, instead of each
+        frame's own (each frame's xyz shifted by ``origin_i - origin_newest``; the first three channels are
+        xyz). A cloud centred on a tracking camera (the ``"camera_xy"`` frame) then keeps the body's motion
+        between the frames; with a fixed camera, or in the world frame, nothing changes.
+    """
+
+    def __init__(self, num_frames: int, common_origin: bool = False):
         if num_frames < 1:
             raise ValueError(f"num_frames must be >= 1, got {num_frames}")
         self.num_frames = num_frames
+        self.common_origin = common_origin
         self._frames: deque[np.ndarray] = deque(maxlen=num_frames)
+        self._origins: deque[np.ndarray] = deque(maxlen=num_frames)
 
-    def reset(self, frame: np.ndarray) -> np.ndarray:
+    def reset(self, frame: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
         self._frames.clear()
+        self._origins.clear()
         self._frames.extend([frame] * self.num_frames)
-        return stack_frames(list(self._frames))
+        self._origins.extend([self._origin(origin)] * self.num_frames)
+        return self._stack()
 
-    def push(self, frame: np.ndarray) -> np.ndarray:
+    def push(self, frame: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
         if not self._frames:
             raise RuntimeError("FrameStacker.push called before reset")
         self._frames.append(frame)
-        return stack_frames(list(self._frames))
+        self._origins.append(self._origin(origin))
+        return self._stack()
+
+    def _origin(self, origin: np.ndarray | None) -> np.ndarray:
+        if origin is None:
+            if self.common_origin:
+                raise ValueError("common_origin stacking needs each frame's origin")
+            return np.zeros(3, dtype=np.float32)
+        return np.asarray(origin, dtype=np.float32).reshape(3)
+
+    def _stack(self) -> np.ndarray:
+        frames = list(self._frames)
+        if self.common_origin:
+            newest = self._origins[-1]
+            frames = [_shifted(f, o - newest) for f, o in zip(frames, self._origins, strict=True)]
+        return stack_frames(frames)
+
+
+def _shifted(frame: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    if not offset.any():
+        return frame
+    out = np.array(frame, dtype=np.float32)
+    out[:, :3] += offset
+    return out

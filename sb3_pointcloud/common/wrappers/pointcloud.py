@@ -96,7 +96,12 @@ class PointCloudObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _record(self, cloud: ProcessedCloud, info: dict) -> ProcessedCloud:
         """Keep ``cloud`` (for viewers and statistics) and report its counts in ``info``."""
         self.last_cloud = cloud  # the full ProcessedCloud (groups, counts)
-        info["point_cloud"] = {"counts": cloud.counts, "num_invalid": cloud.num_invalid, "empty": cloud.empty}
+        info["point_cloud"] = {
+            "counts": cloud.counts,
+            "num_invalid": cloud.num_invalid,
+            "empty": cloud.empty,
+            "origin": cloud.origin,
+        }
         return cloud
 
     def _points(self, info: dict) -> np.ndarray:
@@ -149,6 +154,10 @@ class PointCloudSequenceObservation(PointCloudObservation):
         return stack_frames([self._process(frames, info).points for frames in self._render_sequence()])
 
 
+#: ``PointCloudFrameStack(stack_origin=...)``: each frame in its own origin, or all in the newest frame's
+STACK_ORIGINS = ("each", "newest")
+
+
 class PointCloudFrameStack(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Stack the last ``num_frames`` clouds along the points axis with one-hot frame ids
     (``(k * N, C + k)``, oldest first). Use this rather than SB3's ``VecFrameStack``, which would
@@ -157,11 +166,19 @@ class PointCloudFrameStack(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     :param env: an env with a :class:`~sb3_pointcloud.pointcloud.PointCloudBox` observation (or Dict of it).
     :param num_frames: ``k``.
+    :param stack_origin: ``"each"`` (default, the paper's code): every frame in its own coordinate origin;
+        ``"newest"``: every frame in the newest frame's origin, read from ``info["point_cloud"]["origin"]``
+        (:class:`PointCloudObservation` reports it). In the ``"camera_xy"`` frame of a tracking camera (DMC
+        cheetah, walker) each frame's own origin follows the body, which removes most of its motion between
+        the frames; one origin keeps it. Fixed cameras and the world frame are unchanged by it.
     """
 
-    def __init__(self, env: gym.Env, num_frames: int):
-        gym.utils.RecordConstructorArgs.__init__(self, num_frames=num_frames)
+    def __init__(self, env: gym.Env, num_frames: int, stack_origin: str = "each"):
+        gym.utils.RecordConstructorArgs.__init__(self, num_frames=num_frames, stack_origin=stack_origin)
         super().__init__(env)
+        if stack_origin not in STACK_ORIGINS:
+            raise ValueError(f"stack_origin must be one of {STACK_ORIGINS}, got {stack_origin!r}")
+        self.stack_origin = stack_origin
         layout = get_layout(env.observation_space)
         if layout is None:
             raise TypeError(
@@ -169,7 +186,7 @@ class PointCloudFrameStack(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"got {env.observation_space}"
             )
         self.layout = layout.stacked(num_frames)
-        self._stacker = FrameStacker(num_frames)
+        self._stacker = FrameStacker(num_frames, common_origin=stack_origin == "newest")
         stacked_space = PointCloudBox(self.layout)
         if isinstance(env.observation_space, spaces.Dict):
             self.observation_space = spaces.Dict({**env.observation_space.spaces, POINTS_KEY: stacked_space})
@@ -187,14 +204,25 @@ class PointCloudFrameStack(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _points(obs: Any) -> np.ndarray:
         return obs[POINTS_KEY] if isinstance(obs, dict) else obs
 
+    def _origin(self, info: dict) -> np.ndarray | None:
+        if self.stack_origin == "each":
+            return None
+        try:
+            return info["point_cloud"]["origin"]
+        except KeyError:
+            raise ValueError(
+                "stack_origin='newest' needs each frame's origin in info['point_cloud']['origin'] (reported "
+                "by PointCloudObservation); the env below does not report it"
+            ) from None
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        return self._with_points(obs, self._stacker.reset(self._points(obs))), info
+        return self._with_points(obs, self._stacker.reset(self._points(obs), self._origin(info))), info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return (
-            self._with_points(obs, self._stacker.push(self._points(obs))),
+            self._with_points(obs, self._stacker.push(self._points(obs), self._origin(info))),
             reward,
             terminated,
             truncated,
