@@ -16,7 +16,7 @@ from sb3_pointcloud.experiments import (
     run_experiment,
 )
 from sb3_pointcloud.experiments.__main__ import main
-from sb3_pointcloud.experiments.configs import parse_assignments
+from sb3_pointcloud.experiments.configs import apply_overrides, parse_assignments
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams, merge_overrides
 from sb3_pointcloud.experiments.runner import DONE, MONITOR, execute, plan_runs, run_dir, slug
 
@@ -349,3 +349,19 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
     }
     for task in ("cheetah-run", "walker-walk"):
         assert EXPERIMENTS[f"temporal-{task}"].gpu_sized
+
+
+def test_the_restated_velocity_goal_is_one_experiment_of_the_temporal_agents_at_its_settings():
+    """``temporal-restated``: the temporal experiment's 2-frame and static agents with ``batch_size=16
+    gradient_steps=4 target_entropy=-15`` merged in, exactly as ``temporal --hp ...`` merges them (so those
+    runs are reused), at 10k steps."""
+    from sb3_pointcloud.experiments.catalogue.temporal import RESTATED_AGENTS
+
+    restated = EXPERIMENTS["temporal-restated"]
+    assert restated.timesteps == 10_000 and [a.label for a in restated.agents] == list(RESTATED_AGENTS)
+    by_hand = get_experiment("temporal")
+    apply_overrides(by_hand, parse_assignments(["batch_size=16", "gradient_steps=4", "target_entropy=-15"]))
+    merged = {a.label: a.to_dict() for a in by_hand.agents}
+    assert all(a.to_dict() == merged[a.label] for a in restated.agents)
+    hp, _, _ = agent_hyperparams(restated.agents[0])
+    assert (hp["batch_size"], hp["gradient_steps"], hp["target_entropy"]) == (16, 4, -15)

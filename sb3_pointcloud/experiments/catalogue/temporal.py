@@ -3,6 +3,7 @@ MovingReacher3D with 1-3 frames, its chase, the temporal encoders and the true-s
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 from sb3_pointcloud.envs.ids import (
@@ -140,8 +141,35 @@ def _chase_agents() -> list[AgentConfig]:
     return agents
 
 
+#: The settings where the learner can reach the velocity task's goal (<= 0.5 m with 2 frames): DrQ on the true
+#: state ends 0.36 ± 0.06 m there, 0.79 ± 0.02 m at the temporal experiment's (issue 45, the restated goal)
+RESTATED_OVERRIDES: dict[str, Any] = dict(batch_size=16, gradient_steps=4, target_entropy=-15)
+RESTATED_TIMESTEPS = 10_000
+#: The temporal experiment's agents that the restated goal is measured with: 2 frames and the static task
+RESTATED_AGENTS = (
+    "DrQ PointPatch ST 2 frames",
+    "DrQ PointNet one-hot 2 frames",
+    "DrQ PointNet late fusion 2 frames",
+    "DrQ state 2 frames",
+    "Reacher3D DrQ PointPatch ST",
+    "DrQ PointNet",
+    "Reacher3D DrQ state",
+)
+
+
+def _restated_agents() -> list[AgentConfig]:
+    """The :data:`RESTATED_AGENTS` of the temporal experiment with :data:`RESTATED_OVERRIDES` merged in, as
+    ``temporal --hp batch_size=16 gradient_steps=4 target_entropy=-15`` merges them (the same agent configs,
+    so those runs are reused by ``--reuse``)."""
+    by_label = {a.label: a for a in _temporal_agents()}
+    agents = [copy.deepcopy(by_label[label]) for label in RESTATED_AGENTS]
+    for agent in agents:
+        agent.overrides = merge_overrides(agent.overrides, RESTATED_OVERRIDES)
+    return agents
+
+
 def experiments() -> list[ExperimentConfig]:
-    """The paper's open problem on the CPU: MovingReacher3D and its chase."""
+    """The paper's open problem on the CPU: MovingReacher3D, the restated goal's settings, the chase."""
     reacher = REACHER_REPORTING
     return [
         ExperimentConfig(
@@ -152,6 +180,19 @@ def experiments() -> list[ExperimentConfig]:
             "also on the static Reacher3D; DrQ on the true state of both as the learner's reference.",
             agents=_temporal_agents(),
             timesteps=REACHER3D_TIMESTEPS,
+            extra=dict(
+                reference_env=MOVING_REACHER3D_ID.replace("-v0", "-state-v0"),
+                reference_returns="sb3_pointcloud.envs.moving_reacher3d:reference_returns",
+            ),
+            **reacher,  # type: ignore[arg-type]
+        ),
+        ExperimentConfig(
+            name="temporal-restated",
+            description="The velocity task's restated goal (issue 45): the temporal experiment's 2-frame "
+            "encoders, the static task and DrQ on the true state at batch 16, 4 updates per step, target "
+            "entropy -15, 10k steps (goal: <= 0.5 m with 2 frames).",
+            agents=_restated_agents(),
+            timesteps=RESTATED_TIMESTEPS,
             extra=dict(
                 reference_env=MOVING_REACHER3D_ID.replace("-v0", "-state-v0"),
                 reference_returns="sb3_pointcloud.envs.moving_reacher3d:reference_returns",
