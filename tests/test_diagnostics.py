@@ -93,3 +93,16 @@ def test_measuring_leaves_the_run_as_it_would_have_been():
 
     plain, measured = trained(None), trained(EncoderDiagnosticsCallback(every=4, batch_size=8))
     assert all(th.equal(v, measured[k]) for k, v in plain.items())
+
+
+def test_the_experiment_runner_writes_the_diagnostics_of_each_run(tmp_path):
+    import dataclasses
+
+    from test_checkpoints import reacher_spec
+
+    from sb3_pointcloud.experiments.runner import execute
+
+    spec = dataclasses.replace(reacher_spec(tmp_path / "run", timesteps=60), diagnostics_every=10)
+    execute(spec)
+    lines = (tmp_path / "run" / DIAGNOSTICS_FILE).read_text().splitlines()
+    assert [json.loads(line)["n_updates"] for line in lines] == [10, 20, 30, 40]  # 40 updates after 20 steps

@@ -117,6 +117,13 @@ def main(argv: list[str] | None = None) -> int:
         help="agent steps between the checkpoints of each run (default: a tenth of its budget; 0: none); an "
         "interrupted run continues from its last one",
     )
+    parser.add_argument(
+        "--diagnostics-every",
+        type=int,
+        default=0,
+        help="gradient updates between the encoder diagnostics of each run (to <run>/diagnostics.jsonl; "
+        "0: none)",
+    )
     parser.add_argument("--summary-only", action="store_true", help="only rewrite the plots and tables")
     engine = parser.add_argument_group("cluster engine (docs/cluster.md)")
     engine.add_argument(
@@ -226,6 +233,7 @@ def main(argv: list[str] | None = None) -> int:
                 summary_agents=all_agents,
                 first_seed=args.first_seed,
                 checkpoint_every=args.checkpoint_every,
+                diagnostics_every=args.diagnostics_every,
             )
         except refusals as error:
             print(f"error: {error}", file=sys.stderr)

@@ -172,6 +172,9 @@ class RunSpec:
     device: str = "cpu"
     #: agent steps between checkpoints (``None``: a tenth of the budget; 0: none)
     checkpoint_every: int | None = None
+    #: gradient updates between two encoder diagnostics (:mod:`sb3_pointcloud.common.diagnostics`, written
+    #: to ``<run>/diagnostics.jsonl``; 0: none)
+    diagnostics_every: int = 0
 
     def config(self) -> dict[str, Any]:
         return dict(agent=self.agent.to_dict(), seed=self.seed, timesteps=self.timesteps)
@@ -254,6 +257,10 @@ def execute(spec: RunSpec) -> dict[str, Any]:
     else:
         model = checkpoint.resume(algo, found[0], env, eval_callback, monitor, device=spec.device)
     callbacks = [] if eval_callback is None else [eval_callback]
+    if spec.diagnostics_every > 0:
+        from sb3_pointcloud.common.diagnostics import EncoderDiagnosticsCallback
+
+        callbacks.append(EncoderDiagnosticsCallback(spec.diagnostics_every, log_path=path))
     every = spec.checkpoint_period()
     if every > 0:
         callbacks.append(CheckpointCallback(checkpoint, every, eval_callback, monitor))
@@ -404,6 +411,7 @@ def plan_runs(
     device: str = "cpu",
     first_seed: int = 0,
     checkpoint_every: int | None = None,
+    diagnostics_every: int = 0,
 ) -> list[RunSpec]:
     """Every agent x seed (``first_seed .. seeds - 1``) of ``exp`` as a :class:`RunSpec`, seed-major (all
     agents' first seed first)."""
@@ -421,6 +429,7 @@ def plan_runs(
             threads=threads,
             device=device,
             checkpoint_every=checkpoint_every,
+            diagnostics_every=diagnostics_every,
         )
         for seed in range(first_seed, seeds)
         for agent in exp.agents
@@ -441,6 +450,7 @@ def run_experiment(
     summary_agents: Sequence[AgentConfig] | None = None,
     first_seed: int = 0,
     checkpoint_every: int | None = None,
+    diagnostics_every: int = 0,
 ) -> dict[str, Any]:
     """Run (or resume) every agent x seed of ``exp`` and write the learning curves and summary.
 
@@ -465,6 +475,7 @@ def run_experiment(
         run elsewhere); the summary still covers every finished seed below ``seeds``.
     :param checkpoint_every: agent steps between the checkpoints of each run (default: a tenth of its
         budget; 0: none). A partial run with a checkpoint continues from it (:func:`execute`).
+    :param diagnostics_every: gradient updates between the encoder diagnostics of each run (0: none).
     :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "summary": ...}``.
     """
     out = Path(out)
@@ -474,7 +485,9 @@ def run_experiment(
     threads = launcher.threads_per_run()
     if not 0 <= first_seed < seeds:
         raise ValueError(f"first_seed must be in [0, seeds = {seeds}), got {first_seed}")
-    specs = plan_runs(exp, out, seeds, timesteps, zoo_dir, threads, device, first_seed, checkpoint_every)
+    specs = plan_runs(
+        exp, out, seeds, timesteps, zoo_dir, threads, device, first_seed, checkpoint_every, diagnostics_every
+    )
     status: dict[str, list[str]] = {"ran": [], "skipped": [], "reused": [], "failed": []}
     todo = []
     for spec in specs:
