@@ -29,6 +29,20 @@ from sb3_pointcloud.common.torch_layers import DrQCNNExtractor
 DRQ_NET_ARCH = [1024, 1024]
 
 
+#: ``DrQPolicy(weight_init=...)``: PyTorch's default init of every layer, or DrQ's orthogonal one
+WEIGHT_INITS = (None, "orthogonal")
+
+
+def orthogonal_init(module: nn.Module) -> None:
+    """DrQ's init (``nn.Module.apply`` it): orthogonal weights and zero biases for every linear layer, the
+    same with the ReLU gain for 2D convolutions; other layers (LayerNorm) keep theirs."""
+    if isinstance(module, nn.Linear | nn.Conv2d):
+        gain = nn.init.calculate_gain("relu") if isinstance(module, nn.Conv2d) else 1.0
+        nn.init.orthogonal_(module.weight, gain)
+        if module.bias is not None:
+            nn.init.zeros_(module.bias)
+
+
 class DrQPolicy(PointCloudPolicy):
     """Actor-critic policy with DrQ's gradient routing (see the module docstring).
 
@@ -39,6 +53,9 @@ class DrQPolicy(PointCloudPolicy):
     Paper: https://arxiv.org/abs/2306.06799
 
     :param net_arch: actor and critic MLPs (default DrQ's ``[1024, 1024]``).
+    :param weight_init: ``None`` (PyTorch's default init, the package's default) or ``"orthogonal"``: DrQ's
+        init of the encoder (point MLPs, the CNN), the actor and the critic (:func:`orthogonal_init`), as
+        DrQ's code does (issue 44 screens it; not a default without evidence on more than one task).
     :param kwargs: the other parameters are those of :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`
         (there is no ``share_features_extractor``: the encoder is always shared, DrQ-style).
     """
@@ -64,7 +81,11 @@ class DrQPolicy(PointCloudPolicy):
         n_critics: int = 2,
         log_std_bounds: tuple[float, float] = LOG_STD_BOUNDS,
         mixed_precision: str | None = AUTO_PRECISION,
+        weight_init: str | None = None,
     ):
+        if weight_init not in WEIGHT_INITS:
+            raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
+        self.weight_init = weight_init
         super().__init__(
             observation_space,
             action_space,
@@ -91,11 +112,15 @@ class DrQPolicy(PointCloudPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.pop("share_features_extractor")  # always shared, DrQ-style
+        data.update(weight_init=self.weight_init)
         return data
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.critic = self.make_critic(features_extractor=None)
         self.actor = self.make_actor(features_extractor=self.critic.features_extractor)
+        if self.weight_init == "orthogonal":  # before the target copies the critic
+            self.critic.apply(orthogonal_init)
+            self.actor.apply(orthogonal_init)
         self.actor.optimizer = self.optimizer_class(
             self.actor_head_parameters(),
             lr=lr_schedule(1),  # type: ignore[call-arg]

@@ -1,0 +1,59 @@
+"""DrQ's orthogonal init (``DrQPolicy(weight_init="orthogonal")``, issue 44): applied to the encoder, the
+actor and the critic, copied to the target, kept through save and load."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from envs import TINY, RandomCloudEnv, RandomImageEnv
+from torch import nn
+
+from sb3_pointcloud.drq import DrQ
+
+
+def orthonormal_rows(weight: th.Tensor, gain: float = 1.0) -> bool:
+    """Rows (or columns, for a tall matrix) orthonormal up to ``gain``."""
+    w = weight.detach().reshape(weight.shape[0], -1) / gain
+    gram = w @ w.T if w.shape[0] <= w.shape[1] else w.T @ w
+    return bool(th.allclose(gram, th.eye(gram.shape[0]), atol=1e-4))
+
+
+@pytest.mark.parametrize("env_kind", ["cloud", "dict", "image"])
+def test_the_orthogonal_init_is_applied_everywhere_and_the_target_copies_it(env_kind, tmp_path):
+    env = (
+        RandomImageEnv() if env_kind == "image" else RandomCloudEnv(n_points=16, dict_obs=env_kind == "dict")
+    )
+    policy = "CnnPolicy" if env_kind == "image" else "PointCloudPolicy"
+    kwargs = dict(net_arch=[32, 32], weight_init="orthogonal")
+    model = DrQ(policy, env, policy_kwargs=kwargs, **TINY)
+    layers = [m for m in model.policy.critic.modules() if isinstance(m, nn.Linear | nn.Conv2d)]
+    layers += [m for m in model.policy.actor.modules() if isinstance(m, nn.Linear)]
+    assert len(layers) > 4
+    for layer in layers:
+        gain = np.sqrt(2.0) if isinstance(layer, nn.Conv2d) else 1.0
+        assert orthonormal_rows(layer.weight, gain), layer
+        assert layer.bias is None or not layer.bias.any()
+    for (name, p), q in zip(
+        model.policy.critic.state_dict().items(),
+        model.policy.critic_target.state_dict().values(),
+        strict=True,
+    ):
+        assert th.equal(p, q), name
+    default = DrQ(policy, env, policy_kwargs=dict(net_arch=[32, 32]), **TINY)
+    assert not orthonormal_rows(
+        next(m for m in default.policy.critic.modules() if isinstance(m, nn.Linear)).weight
+    )
+    # a smoke run, then save and load with the same action
+    model.learn(24)
+    obs, _ = env.reset(seed=1)
+    action = model.predict(obs, deterministic=True)[0]
+    model.save(tmp_path / "model")
+    loaded = DrQ.load(tmp_path / "model", env=env)
+    assert loaded.policy.weight_init == "orthogonal"
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+
+
+def test_an_unknown_init_is_refused():
+    with pytest.raises(ValueError, match="weight_init"):
+        DrQ("PointCloudPolicy", RandomCloudEnv(n_points=16), policy_kwargs=dict(weight_init="xavier"), **TINY)
