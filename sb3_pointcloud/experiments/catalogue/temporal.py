@@ -168,6 +168,14 @@ def _restated_agents() -> list[AgentConfig]:
     return agents
 
 
+#: The reference policies of the velocity task (random, doing nothing, the best single-frame policy, the
+#: oracle), run on its state env
+MOVING_REACHER3D_REFERENCE: dict[str, Any] = dict(
+    reference_env=MOVING_REACHER3D_ID.replace("-v0", "-state-v0"),
+    reference_returns="sb3_pointcloud.envs.moving_reacher3d:reference_returns",
+)
+
+
 def experiments() -> list[ExperimentConfig]:
     """The paper's open problem on the CPU: MovingReacher3D, the restated goal's settings, the chase."""
     reacher = REACHER_REPORTING
@@ -180,10 +188,7 @@ def experiments() -> list[ExperimentConfig]:
             "also on the static Reacher3D; DrQ on the true state of both as the learner's reference.",
             agents=_temporal_agents(),
             timesteps=REACHER3D_TIMESTEPS,
-            extra=dict(
-                reference_env=MOVING_REACHER3D_ID.replace("-v0", "-state-v0"),
-                reference_returns="sb3_pointcloud.envs.moving_reacher3d:reference_returns",
-            ),
+            extra=dict(MOVING_REACHER3D_REFERENCE),
             **reacher,  # type: ignore[arg-type]
         ),
         ExperimentConfig(
@@ -193,10 +198,7 @@ def experiments() -> list[ExperimentConfig]:
             "entropy -15, 10k steps (goal: <= 0.5 m with 2 frames).",
             agents=_restated_agents(),
             timesteps=RESTATED_TIMESTEPS,
-            extra=dict(
-                reference_env=MOVING_REACHER3D_ID.replace("-v0", "-state-v0"),
-                reference_returns="sb3_pointcloud.envs.moving_reacher3d:reference_returns",
-            ),
+            extra=dict(MOVING_REACHER3D_REFERENCE),
             **reacher,  # type: ignore[arg-type]
         ),
         ExperimentConfig(
