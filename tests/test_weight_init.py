@@ -57,3 +57,37 @@ def test_the_orthogonal_init_is_applied_everywhere_and_the_target_copies_it(env_
 def test_an_unknown_init_is_refused():
     with pytest.raises(ValueError, match="weight_init"):
         DrQ("PointCloudPolicy", RandomCloudEnv(n_points=16), policy_kwargs=dict(weight_init="xavier"), **TINY)
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.1])
+def test_the_encoder_learning_rate_scale_is_kept_through_training_save_and_load(scale, tmp_path):
+    """``encoder_lr_scale``: the encoder's parameter group runs at ``scale`` x the heads' rate through every
+    update (0: the encoder stays at its init while the heads learn); saved and loaded with the same action."""
+    env = RandomCloudEnv(n_points=16)
+    model = DrQ("PointCloudPolicy", env, policy_kwargs=dict(net_arch=[16], encoder_lr_scale=scale), **TINY)
+    encoder_before = {k: v.clone() for k, v in model.policy.encoder.state_dict().items()}
+    heads_before = [p.clone() for p in model.policy.q_head_parameters(model.policy.critic)]
+    model.learn(40)
+    heads, encoder = model.policy.critic.optimizer.param_groups
+    assert heads["lr"] == pytest.approx(model.learning_rate) and encoder["lr"] == pytest.approx(
+        scale * heads["lr"]
+    )
+    heads_after = model.policy.q_head_parameters(model.policy.critic)
+    assert all(not th.equal(a, b) for a, b in zip(heads_before, heads_after, strict=True))
+    encoder_moved = any(
+        not th.equal(v, model.policy.encoder.state_dict()[k]) for k, v in encoder_before.items()
+    )
+    assert encoder_moved == (scale > 0)
+    obs, _ = env.reset(seed=1)
+    action = model.predict(obs, deterministic=True)[0]
+    model.save(tmp_path / "model")
+    loaded = DrQ.load(tmp_path / "model", env=env)
+    assert loaded.policy.encoder_lr_scale == scale
+    assert loaded.policy.critic.optimizer.param_groups[1]["lr"] == pytest.approx(encoder["lr"])
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+
+
+def test_one_learning_rate_keeps_one_parameter_group():
+    """The default keeps the critic optimizer as it was (models saved before the option load unchanged)."""
+    model = DrQ("PointCloudPolicy", RandomCloudEnv(n_points=16), policy_kwargs=dict(net_arch=[16]), **TINY)
+    assert len(model.policy.critic.optimizer.param_groups) == 1

@@ -36,7 +36,7 @@ from sb3_pointcloud.common.checks import as_whole_number, check_finite_observati
 from sb3_pointcloud.common.pointpatch import note_rigid_copies
 from sb3_pointcloud.common.policies import PointCloudActor
 from sb3_pointcloud.common.preprocessing import is_point_cloud_space
-from sb3_pointcloud.drq.policies import DrQCnnPolicy, DrQMlpPolicy, DrQMultiInputPolicy, DrQPolicy
+from sb3_pointcloud.drq.policies import LR_SCALE, DrQCnnPolicy, DrQMlpPolicy, DrQMultiInputPolicy, DrQPolicy
 from sb3_pointcloud.pointcloud.layout import POINTS_KEY
 
 SelfDrQ = TypeVar("SelfDrQ", bound="DrQ")
@@ -308,6 +308,13 @@ class DrQ(SAC):
         if self.log_ent_coef is not None:
             return th.exp(self.log_ent_coef.detach())
         return self.ent_coef_tensor
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        """SB3's schedule, then each parameter group's own factor (the encoder's ``encoder_lr_scale``)."""
+        super()._update_learning_rate(optimizers)
+        for optimizer in optimizers if isinstance(optimizers, list) else [optimizers]:
+            for group in optimizer.param_groups:
+                group["lr"] *= group.get(LR_SCALE, 1.0)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)

@@ -31,6 +31,8 @@ DRQ_NET_ARCH = [1024, 1024]
 
 #: ``DrQPolicy(weight_init=...)``: PyTorch's default init of every layer, or DrQ's orthogonal one
 WEIGHT_INITS = (None, "orthogonal")
+#: The key of an optimizer parameter group's learning-rate factor (the encoder's ``encoder_lr_scale``)
+LR_SCALE = "lr_scale"
 
 
 def orthogonal_init(module: nn.Module) -> None:
@@ -56,6 +58,9 @@ class DrQPolicy(PointCloudPolicy):
     :param weight_init: ``None`` (PyTorch's default init, the package's default) or ``"orthogonal"``: DrQ's
         init of the encoder (point MLPs, the CNN), the actor and the critic (:func:`orthogonal_init`), as
         DrQ's code does (issue 44 screens it; not a default without evidence on more than one task).
+    :param encoder_lr_scale: the encoder's learning rate as a multiple of the Q heads' (default 1: one rate,
+        as the paper and DrQ; 0 freezes the encoder at its init, a bound of issue 44). A constant scale on the
+        gradient would do nothing under Adam, which normalises it away; the rate is what moves the encoder.
     :param kwargs: the other parameters are those of :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`
         (there is no ``share_features_extractor``: the encoder is always shared, DrQ-style).
     """
@@ -82,10 +87,14 @@ class DrQPolicy(PointCloudPolicy):
         log_std_bounds: tuple[float, float] = LOG_STD_BOUNDS,
         mixed_precision: str | None = AUTO_PRECISION,
         weight_init: str | None = None,
+        encoder_lr_scale: float = 1.0,
     ):
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
+        if not encoder_lr_scale >= 0:
+            raise ValueError(f"encoder_lr_scale must be >= 0, got {encoder_lr_scale}")
         self.weight_init = weight_init
+        self.encoder_lr_scale = float(encoder_lr_scale)
         super().__init__(
             observation_space,
             action_space,
@@ -112,7 +121,7 @@ class DrQPolicy(PointCloudPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.pop("share_features_extractor")  # always shared, DrQ-style
-        data.update(weight_init=self.weight_init)
+        data.update(weight_init=self.weight_init, encoder_lr_scale=self.encoder_lr_scale)
         return data
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -126,12 +135,23 @@ class DrQPolicy(PointCloudPolicy):
             lr=lr_schedule(1),  # type: ignore[call-arg]
             **self.optimizer_kwargs,
         )
-        # The critic loss trains the Q heads *and* the encoder
+        # The critic loss trains the Q heads *and* the encoder; with encoder_lr_scale != 1 the encoder is a
+        # parameter group of its own, whose LR_SCALE DrQ.train keeps through the learning-rate schedule (one
+        # group otherwise, so that models saved before the option load as they were)
+        critic_parameters: Any = self.critic.parameters()
+        if self.encoder_lr_scale != 1.0:
+            encoder = list(self.critic.features_extractor.parameters())
+            critic_parameters = [
+                {"params": self.q_head_parameters(self.critic), LR_SCALE: 1.0},
+                {"params": encoder, LR_SCALE: self.encoder_lr_scale},
+            ]
         self.critic.optimizer = self.optimizer_class(
-            self.critic.parameters(),
+            critic_parameters,
             lr=lr_schedule(1),  # type: ignore[call-arg]
             **self.optimizer_kwargs,
         )
+        for group in self.critic.optimizer.param_groups:
+            group["lr"] *= group.get(LR_SCALE, 1.0)
         # The target critic has its own encoder copy
         self.critic_target = self.make_critic(features_extractor=None)
         self.critic_target.load_state_dict(self.critic.state_dict())
