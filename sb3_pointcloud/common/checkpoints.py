@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import importlib.metadata
 import json
 import os
 import pickle
@@ -88,10 +89,12 @@ def package_versions() -> dict[str, str]:
     """The versions a checkpoint is tied to: this package, SB3 and torch."""
     import stable_baselines3
 
-    from sb3_pointcloud.version import __version__
-
+    try:  # common/ imports nothing above it: the installed distribution's version
+        package = importlib.metadata.version("sb3_pointcloud")
+    except importlib.metadata.PackageNotFoundError:
+        package = "unknown (not installed)"
     return {
-        "sb3_pointcloud": __version__,
+        "sb3_pointcloud": package,
         "stable_baselines3": stable_baselines3.__version__,
         "torch": th.__version__,
     }
