@@ -35,7 +35,7 @@ from sb3_pointcloud.common.checkpoints import (
     default_checkpoint_every,
 )
 from sb3_pointcloud.common.plotting import plot_learning_curves
-from sb3_pointcloud.common.reference_policies import RandomPolicy, ZeroActionPolicy
+from sb3_pointcloud.common.reference_policies import ZERO_ACTION_REFERENCE, RandomPolicy, ZeroActionPolicy
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.envs.ids import REACHER3D_ID, reacher3d_env_id
 from sb3_pointcloud.experiments.hyperparams import zoo_entry, zoo_eval
@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
         title=f"Reacher3D ({args.obs_mode}): episode return = -distance",
         smoothing=100,
         references={
-            "do nothing (zero action)": -references["do_nothing"],
+            ZERO_ACTION_REFERENCE: -references["do_nothing"],
             "random policy": -references["random"],
         },
     )

@@ -14,6 +14,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+#: the name of the do-nothing reference in printouts, tables and learning curves
+ZERO_ACTION_REFERENCE = "do nothing (zero action)"
+
 
 class RandomPolicy:
     """``predict`` with uniformly random actions from ``env.action_space`` (seeded).

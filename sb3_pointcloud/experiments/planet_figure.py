@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from sb3_pointcloud.common.plotting import save_figure
+from sb3_pointcloud.common.reference_policies import RandomPolicy
 from sb3_pointcloud.envs.ids import PLANET_TASKS, dmc_env_id
 from sb3_pointcloud.experiments.configs import (
     EXPERIMENTS,
@@ -31,7 +32,6 @@ from sb3_pointcloud.experiments.configs import (
 )
 from sb3_pointcloud.experiments.runner import (
     EVAL_SEED,
-    RandomAgent,
     evaluate,
     is_done,
     periodic_evaluations,
@@ -84,7 +84,7 @@ def random_returns(tasks: list[str], out: str | Path) -> dict[str, float]:
         if task not in known:
             domain, _, name = task.partition("-")
             env = make_env(dmc_env_id(domain, name, "state"))
-            known[task] = evaluate(RandomAgent(env), env, RANDOM_EPISODES, seed=EVAL_SEED)["eval_return"]
+            known[task] = evaluate(RandomPolicy(env), env, RANDOM_EPISODES, seed=EVAL_SEED)["eval_return"]
             env.close()
     cache.write_text(json.dumps(known, indent=2))
     return known

@@ -38,7 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_pointcloud.common.checkpoints import default_checkpoint_every
-from sb3_pointcloud.common.reference_policies import RandomPolicy, ZeroActionPolicy
+from sb3_pointcloud.common.reference_policies import ZERO_ACTION_REFERENCE, RandomPolicy, ZeroActionPolicy
 from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, agent_hyperparams
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 from sb3_pointcloud.registry import make_env
@@ -105,12 +105,6 @@ def evaluate(
     out = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns))}
     out.update({f"eval_{k}": float(np.mean(v)) for k, v in infos.items() if v})
     return out
-
-
-#: the runner's name of :class:`~sb3_pointcloud.common.reference_policies.RandomPolicy`
-RandomAgent = RandomPolicy
-#: the name of the do-nothing reference in tables and learning curves (Reacher3D family, issue 48)
-ZERO_ACTION_REFERENCE = "do nothing (zero action)"
 
 
 def random_reference(exp: ExperimentConfig, out: Path) -> dict[str, float]:

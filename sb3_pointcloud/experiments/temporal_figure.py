@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from sb3_pointcloud.common.plotting import save_figure
+from sb3_pointcloud.common.reference_policies import ZERO_ACTION_REFERENCE
 from sb3_pointcloud.experiments.configs import EXPERIMENTS, frames_label
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
-from sb3_pointcloud.experiments.runner import ZERO_ACTION_REFERENCE
 from sb3_pointcloud.experiments.schema import AgentConfig
 
 ENCODER_NAMES = {
