@@ -20,10 +20,13 @@ position R^2 points at the frame stacking, a low position R^2 at the cloud itsel
 
 The held-out set is the last sixth of the episodes (whole episodes, so no frame of it is seen in training).
 
-``--model run/model.zip`` asks the same of a *trained* agent instead: a ridge regression (linear, fitted on
-the training clouds) from its critic encoder's frozen features to the state, beside the same encoder class
-freshly initialised (seed 0). A trained encoder that carries less of the state than a random one has lost
-it in training.
+``--model RUN`` (a run folder or its ``model.zip``) asks the same of a *trained* agent instead: a ridge
+regression (linear, fitted on the training clouds) from its critic encoder's frozen features to the state,
+beside the same encoder class freshly initialised (seed 0). A trained encoder that carries less of the state
+than a random one has lost it in training. The clouds are then the agent's own: episodes of its stochastic
+policy (what its replay buffer holds at the end of training; the buffer itself keeps no state to label them
+with), in the env of its run (the run folder's ``config.json`` env kwargs); ``--random-data`` keeps the
+random policy's.
 
 Paper: https://arxiv.org/abs/2306.06799
 """
@@ -31,7 +34,11 @@ Paper: https://arxiv.org/abs/2306.06799
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -60,11 +67,17 @@ def encoder_kwargs(name: str) -> dict:
 
 
 def state_dataset(
-    domain: str, task: str, samples: int, seed: int = 0
+    domain: str,
+    task: str,
+    samples: int,
+    seed: int = 0,
+    act: Callable[[np.ndarray], np.ndarray] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> tuple[th.Tensor, th.Tensor, list[tuple[str, slice]], int, spaces.Space]:
-    """``samples`` stacked clouds of random-policy episodes, their last frame's state, the state's groups
-    (dm_control observation key, its slice), the index where the held-out episodes begin, the cloud space."""
-    env = make_dmc(domain, task, include_state=True)
+    """``samples`` stacked clouds of episodes of ``act`` (cloud -> action; default: the random policy), their
+    last frame's state, the state's groups (dm_control observation key, its slice), the index where the
+    held-out episodes begin, the cloud space."""
+    env = make_dmc(domain, task, include_state=True, **(env_kwargs or {}))
     spec = env.unwrapped._env.observation_spec()  # type: ignore[attr-defined]  # the flattened state's keys, in order
     groups, start = [], 0
     for key, array in spec.items():
@@ -83,7 +96,8 @@ def state_dataset(
         while not done and len(clouds) < samples:
             clouds.append(obs["points"])
             states.append(obs["state"])
-            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            action = env.action_space.sample() if act is None else act(obs["points"])
+            obs, _, terminated, truncated, _ = env.step(action)
             done = terminated or truncated
         episode += 1
     space = env.observation_space["points"]  # type: ignore[index]
@@ -149,11 +163,30 @@ def linear_r2(features: th.Tensor, states: th.Tensor, test_start: int, ridge: fl
     return held_out_r2(x[test_start:] @ weights, y[test_start:])
 
 
-def probe_model(path: str, clouds: th.Tensor, states: th.Tensor, test_start: int) -> dict[str, np.ndarray]:
-    """Linear R^2 of the state from a trained DrQ agent's critic features and from a fresh copy."""
+def load_agent(path: str) -> Any:
+    """A trained DrQ agent (``model.zip``, or a run folder holding one) on the CPU."""
     from sb3_pointcloud.drq import DrQ
 
-    model = DrQ.load(path, device="cpu")
+    file = Path(path)
+    if file.is_dir():
+        file = file / "model.zip"
+    if not file.exists():
+        raise FileNotFoundError(f"No trained agent at {file}: pass a model.zip or a run folder holding one")
+    return DrQ.load(file, device="cpu")
+
+
+def run_env_kwargs(path: str) -> dict[str, Any]:
+    """The env kwargs of the experiment run that trained ``path`` (its run folder's ``config.json``; ``{}``
+    without one)."""
+    folder = Path(path) if Path(path).is_dir() else Path(path).parent
+    config = folder / "config.json"
+    if not config.exists():
+        return {}
+    return dict(json.loads(config.read_text()).get("agent", {}).get("env_kwargs") or {})
+
+
+def probe_model(model: Any, clouds: th.Tensor, states: th.Tensor, test_start: int) -> dict[str, np.ndarray]:
+    """Linear R^2 of the state from a trained DrQ agent's critic features and from a fresh copy."""
     trained = model.policy.critic.features_extractor
     th.manual_seed(0)
     fresh = model.policy.features_extractor_class(
@@ -182,24 +215,43 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--shift", help="train on shifted clouds: a half-width, or x,y,z (RandomShift3D)")
-    parser.add_argument("--model", help="a trained agent's model.zip: probe its critic features (linear)")
+    parser.add_argument(
+        "--model", help="a trained agent's model.zip or run folder: probe its critic features (linear)"
+    )
+    parser.add_argument(
+        "--random-data", action="store_true", help="with --model: random-policy episodes, not the agent's"
+    )
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     widths = None if args.shift is None else [float(v) for v in args.shift.split(",")]
     shift: float | list[float] | None = widths[0] if widths is not None and len(widths) == 1 else widths
     domain, task = args.task.split("-", 1)
     start = time.perf_counter()
-    clouds, states, groups, test_start, space = state_dataset(domain, task, args.samples)
+    model, act, env_kwargs, data = None, None, {}, "random-policy"
+    if args.model:
+        model = load_agent(args.model)
+        env_kwargs = run_env_kwargs(args.model)
+        if not args.random_data:  # the states the agent visits (its replay holds clouds, not states)
+            data = "the agent's own (stochastic policy)"
+            act = lambda points: model.predict(points, deterministic=False)[0]  # noqa: E731
+    clouds, states, groups, test_start, space = state_dataset(
+        domain, task, args.samples, act=act, env_kwargs=env_kwargs
+    )
+    if model is not None and model.observation_space.shape != space.shape:
+        raise ValueError(
+            f"{args.model} was trained on clouds {model.observation_space.shape}, the probe's env gives "
+            f"{space.shape}: pass the run folder (its config.json holds the env kwargs)"
+        )
     what = "linear, frozen features" if args.model else f"{args.steps} steps at lr {args.lr:g}"
     what += "" if shift is None or args.model else f", trained on clouds shifted by c={args.shift}"
     print(
-        f"{args.task}: {args.samples} random-policy stacked clouds {tuple(clouds.shape[1:])} "
+        f"{args.task}: {args.samples} {data} stacked clouds {tuple(clouds.shape[1:])} "
         f"({time.perf_counter() - start:.0f} s), {len(clouds) - test_start} held out; "
         f"{what}; held-out R^2 per state dimension:",
         flush=True,
     )
     if args.model:
-        for name, r2 in probe_model(args.model, clouds, states, test_start).items():
+        for name, r2 in probe_model(model, clouds, states, test_start).items():
             print(f"  {name:<14} {cells(r2, groups)}", flush=True)
         return
     for name in args.encoders.split(","):

@@ -15,7 +15,11 @@ target.
 ``--frames K`` (K >= 2) probes MovingReacher3D instead, with K stacked frames, as issue 25's task asks: the
 label is the last seen target's offset from the agent *and* the target's velocity (6 numbers), and what is
 printed is the test RMSE of their sum, the goal's offset ``goal - agent`` that the bandit's best action
-moves by, then of the velocity alone (which no single frame holds). The encoders are one-hot PointNet and
+moves by, then of the velocity alone (which no single frame holds), over all test clouds and over those in
+which both spheres have points in every frame (in the others one sphere hides the other, or the target is
+out of view, in some frame, and the velocity is not in the cloud: those few clouds, ~0.5%, alone cost
+~0.26 m of the all-clouds RMSE). A line above the curves gives these bounds and the velocity RMSE of
+``benchmarks/geometric_floor.py``'s sphere fits (not learned) on the observable test clouds. The encoders are one-hot PointNet and
 PointPatch ST with the temporal experiment's kwargs.
 
 ``--critic`` probes what DrQ's critic learns instead: the encoder and a Q head (features and action ->
@@ -30,9 +34,11 @@ Paper: https://arxiv.org/abs/2306.06799; PointPatchRL: https://arxiv.org/abs/241
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -41,6 +47,10 @@ from sb3_pointcloud.common.extractors import get_extractor_class
 from sb3_pointcloud.envs.moving_reacher3d import make_moving_reacher3d
 from sb3_pointcloud.envs.reacher3d import make_reacher3d
 from sb3_pointcloud.experiments.configs import REACHER3D_CPU_ENV_KWARGS, TEMPORAL_ENCODER_KWARGS
+from sb3_pointcloud.pointcloud.layout import default_layout
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from geometric_floor import sphere_centre  # noqa: E402  (a sibling benchmark)
 
 #: Reacher3D's ``action_scale``: an action moves the agent by 20 * a metres
 ACTION_SCALE = 20.0
@@ -48,6 +58,9 @@ ACTION_SCALE = 20.0
 ENCODERS = {
     "pointnet": dict(mlp_dims=[32, 64, 128]),
     "pointpatch_st": TEMPORAL_ENCODER_KWARGS["pointpatch_st"],
+    "pointnet_late": dict(mlp_dims=[32, 64, 128]),
+    "pointnet_motion": dict(mlp_dims=[32, 64, 128]),
+    "pointnet_keypoints": dict(mlp_dims=[32, 64, 128]),
 }
 
 
@@ -58,12 +71,27 @@ def make_env(frames: int | None) -> Any:
     return make_moving_reacher3d("pointcloud", frame_stack=frames, **REACHER3D_CPU_ENV_KWARGS)
 
 
-def offsets_dataset(samples: int, frames: int | None = None) -> tuple[th.Tensor, th.Tensor, np.ndarray, Any]:
-    """Clouds ``(S, N, C)``, labels in metres, the distinct points per cloud and the observation space.
-    Reacher3D: ``target - agent`` ``(S, 3)``; MovingReacher3D: ``[last seen target - agent, velocity]``
-    ``(S, 6)``, whose two halves sum to ``goal - agent``."""
+class ProbeData(NamedTuple):
+    """The probe's clouds and labels (see :func:`offsets_dataset`)."""
+
+    clouds: th.Tensor
+    offsets: th.Tensor
+    #: distinct points per cloud
+    distinct: np.ndarray
+    space: Any
+    #: ``(S,)`` bool: both spheres have points in every frame (else the label cannot be read from the cloud)
+    observable: np.ndarray
+    #: ``(S, 3)``: the velocity of ``benchmarks/geometric_floor.py``'s sphere fits (NaN where hidden)
+    geometric_velocity: np.ndarray
+
+
+def offsets_dataset(samples: int, frames: int | None = None) -> ProbeData:
+    """Clouds ``(S, N, C)`` and labels in metres. Reacher3D: ``target - agent`` ``(S, 3)``; MovingReacher3D:
+    ``[last seen target - agent, velocity]`` ``(S, 6)``, whose two halves sum to ``goal - agent``."""
     env = make_env(frames)
-    clouds, offsets = [], []
+    layout = default_layout(env.observation_space)
+    radius_range = env.get_wrapper_attr("radius_range")
+    clouds, offsets, observable, geometric = [], [], [], []
     for seed in range(samples):
         obs, _ = env.reset(seed=seed)
         clouds.append(obs)
@@ -73,10 +101,21 @@ def offsets_dataset(samples: int, frames: int | None = None) -> tuple[th.Tensor,
         else:
             last_seen = task.seen_target_positions()[-1]
             offsets.append(np.concatenate([last_seen - task.agent_pos, task.goal - last_seen]))
+        per_frame = obs.reshape(layout.frame_stack, layout.points_per_frame, -1)
+        is_agent = per_frame[..., layout.index("r")] > per_frame[..., layout.index("g")]
+        observable.append(bool(is_agent.any(axis=1).all() and (~is_agent).any(axis=1).all()))
+        centres = [sphere_centre(f[~a, :3], radius_range)[0] for f, a in zip(per_frame, is_agent, strict=True)]
+        geometric.append(centres[-1] - centres[-2] if len(centres) > 1 else np.zeros(3))
     space = env.observation_space
     env.close()
-    distinct = np.array([len(np.unique(c, axis=0)) for c in clouds])
-    return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(offsets, np.float32)), distinct, space
+    return ProbeData(
+        th.as_tensor(np.array(clouds)),
+        th.as_tensor(np.array(offsets, np.float32)),
+        np.array([len(np.unique(c, axis=0)) for c in clouds]),
+        space,
+        np.array(observable),
+        np.array(geometric),
+    )
 
 
 def rms_norm(error: th.Tensor) -> float:
@@ -116,9 +155,11 @@ def fit(
     return curve
 
 
-def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space: Any) -> list[Any]:
+def probe(
+    name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: float, space: Any, observable: th.Tensor
+) -> list[Any]:
     """Test RMSE (m) of the offset after each third of ``steps`` supervised steps (MovingReacher3D: of the
-    goal's offset and of the velocity)."""
+    goal's offset, of the velocity and of the velocity over the ``observable`` test clouds)."""
     scale = 10.0  # offsets are up to 15 m: regress them in units of 10 m
 
     def make_head() -> th.nn.Module:
@@ -133,8 +174,10 @@ def probe(name: str, clouds: th.Tensor, offsets: th.Tensor, steps: int, lr: floa
         error = head(encoder(clouds[:n_test])) * scale - offsets[:n_test]
         if error.shape[1] == 3:
             return rms_norm(error)
-        # MovingReacher3D: the goal's offset (the two halves summed), then the velocity alone
-        return rms_norm(error[:, :3] + error[:, 3:]), rms_norm(error[:, 3:])
+        # MovingReacher3D: the goal's offset (the two halves summed), the velocity alone, and the velocity
+        # where the target is seen in every frame (elsewhere no encoder can read it)
+        velocity = error[:, 3:]
+        return rms_norm(error[:, :3] + velocity), rms_norm(velocity), rms_norm(velocity[observable[:n_test]])
 
     return fit(name, make_head, loss, rmse, clouds, steps, lr, space)
 
@@ -179,7 +222,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=3000)
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--encoders", default=",".join(ENCODERS), help="comma-separated")
+    parser.add_argument("--encoders", default="pointnet,pointpatch_st", help=f"comma-separated, of {list(ENCODERS)}")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--critic", action="store_true", help="probe a Q head on random actions instead")
     parser.add_argument(
@@ -189,24 +232,45 @@ def main(argv: list[str] | None = None) -> None:
     if args.frames is not None and (args.frames < 2 or args.critic):
         parser.error("--frames needs at least 2 frames (one holds no velocity) and excludes --critic")
     th.set_num_threads(args.threads)
-    clouds, offsets, distinct, space = offsets_dataset(args.samples, args.frames)
+    data = offsets_dataset(args.samples, args.frames)
+    clouds, offsets, space = data.clouds, data.offsets, data.space
     task = "Reacher3D offsets" if args.frames is None else f"MovingReacher3D, {args.frames} frames"
-    what = "test RMSE (m)" if args.frames is None else "test RMSE (m) of the goal's offset / of the velocity"
+    what = (
+        "test RMSE (m)"
+        if args.frames is None
+        else "test RMSE (m) of the goal's offset / of the velocity / of the velocity where observable"
+    )
     print(
         f"{task}, {args.samples} clouds (distinct points per cloud: median "
-        f"{np.median(distinct):.0f}, min {distinct.min()}), {args.steps} steps at lr {args.lr:g}, "
+        f"{np.median(data.distinct):.0f}, min {data.distinct.min()}), {args.steps} steps at lr {args.lr:g}, "
         + ("distance left by the critic's best action (m)" if args.critic else what)
         + " after each third:",
         flush=True,
     )
+    n_test = max(1, len(clouds) // 6)
+    test_observable = data.observable[:n_test]
+    if args.frames is not None:
+        # the data's own bounds: the sphere fits' velocity, and what the hidden clouds alone cost
+        error = data.geometric_velocity[:n_test][test_observable] - offsets[:n_test, 3:].numpy()[test_observable]
+        hidden = offsets[:n_test, 3:][~th.as_tensor(test_observable)]
+        floor = (hidden.square().sum() / n_test).sqrt().item()
+        print(
+            f"  {(~test_observable).sum()} of {n_test} test clouds miss a sphere in some frame; predicting zero "
+            f"velocity there alone costs {floor:.2f} m of velocity RMSE. Sphere fits (not learned, "
+            f"benchmarks/geometric_floor.py) where observable: velocity RMSE "
+            f"{np.sqrt(np.square(error).sum(axis=1).mean()):.2f} m",
+            flush=True,
+        )
     for name in args.encoders.split(","):
         start = time.perf_counter()
-        run = probe_critic if args.critic else probe
-        rmse = run(name, clouds, offsets, args.steps, args.lr, space)
+        if args.critic:
+            rmse = probe_critic(name, clouds, offsets, args.steps, args.lr, space)
+        else:
+            rmse = probe(name, clouds, offsets, args.steps, args.lr, space, th.as_tensor(data.observable))
         curve = " ".join(
             " / ".join(f"{x:4.2f}" for x in v) if isinstance(v, tuple) else f"{v:5.2f}" for v in rmse
         )
-        print(f"  {name:<16}{curve}   ({time.perf_counter() - start:.0f} s)", flush=True)
+        print(f"  {name:<20}{curve}   ({time.perf_counter() - start:.0f} s)", flush=True)
 
 
 if __name__ == "__main__":

@@ -56,5 +56,24 @@ def test_the_model_probe_compares_a_trained_agent_with_a_fresh_encoder(tmp_path)
     model.learn(6)
     model.save(tmp_path / "model.zip")
     lines = _run("--samples", "300", "--model", str(tmp_path / "model.zip"))
+    assert "the agent's own (stochastic policy) stacked clouds" in lines[0], lines
     assert "linear, frozen features" in lines[0], lines
     assert [line.split()[0] for line in lines[1:]] == ["trained", "fresh"], lines
+    random_data = _run("--samples", "300", "--model", str(tmp_path), "--random-data")  # a run folder
+    assert "300 random-policy stacked clouds" in random_data[0], random_data
+
+
+def test_the_model_probe_names_what_is_missing(tmp_path):
+    with pytest.raises(FileNotFoundError, match="No trained agent"):
+        dmc_state_probe.load_agent(str(tmp_path))
+
+
+def test_the_agent_drives_the_probe_episodes():
+    actions = []
+
+    def act(points):
+        actions.append(points.shape)
+        return th.zeros(1).numpy()  # cartpole's one actuator, held still
+
+    clouds, *_ = dmc_state_probe.state_dataset("cartpole", "swingup", 130, act=act)
+    assert len(actions) == 130 and actions[0] == tuple(clouds.shape[1:])  # one per cloud, on its points

@@ -21,10 +21,13 @@ def test_encoder_probe_prints_a_curve_per_encoder(mode):
     task = "MovingReacher3D, 2 frames" if mode == "moving" else "Reacher3D offsets"
     assert lines[0].startswith(f"{task}, 24 clouds (distinct points per cloud: median"), run.stdout
     assert ("critic's best action" in lines[0]) == critic, lines[0]
+    if mode == "moving":  # the data's bounds, then the curves
+        assert "test clouds miss a sphere" in lines[1] and "Sphere fits" in lines[1], lines[1]
+        lines = lines[1:]
     rows = {line.split()[0]: line.split("(")[0].split()[1:] for line in lines[1:]}
     assert set(rows) == {"pointnet", "pointpatch_st"}, run.stdout
     for row in rows.values():
-        # three thirds; MovingReacher3D: "goal / velocity" each
+        # three thirds; MovingReacher3D: "goal / velocity / observable velocity" each
         rmse = [float(v) for v in row if v != "/"]
-        assert len(rmse) == (6 if mode == "moving" else 3), row
+        assert len(rmse) == (9 if mode == "moving" else 3), row
         assert all(0 < v < 60 for v in rmse), row  # metres: offsets are 5-15 m long, actions move <= 35 m

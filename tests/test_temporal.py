@@ -1,4 +1,4 @@
-"""Temporal encoders (late fusion, motion): spaces, invariances, DrQ, buffer, augmentation, save/load."""
+"""Temporal encoders (late fusion, motion, keypoints): spaces, invariances, DrQ, buffer, augmentation, save/load."""
 
 from __future__ import annotations
 
@@ -16,16 +16,23 @@ from sb3_pointcloud import DrQ
 from sb3_pointcloud.common.buffers import PointCloudReplayBuffer
 from sb3_pointcloud.common.extractors import PointCloudDictExtractor, get_extractor_class
 from sb3_pointcloud.common.temporal import (
+    KeypointPointNetExtractor,
     LateFusionPointNetExtractor,
     MotionPointNetExtractor,
+    latent_differences,
     nearest_displacements,
+    soft_keypoints,
     split_frames,
 )
 from sb3_pointcloud.envs.moving_reacher3d import reference_distances
 from sb3_pointcloud.pointcloud.layout import PointCloudBox, PointCloudLayout
 from sb3_pointcloud.pointcloud.stacking import stack_frames
 
-ENCODERS = {"pointnet_late": LateFusionPointNetExtractor, "pointnet_motion": MotionPointNetExtractor}
+ENCODERS = {
+    "pointnet_late": LateFusionPointNetExtractor,
+    "pointnet_motion": MotionPointNetExtractor,
+    "pointnet_keypoints": KeypointPointNetExtractor,
+}
 SMALL = dict(features_dim=12, mlp_dims=(8, 16))
 N = 16
 
@@ -78,6 +85,51 @@ def test_late_fusion_ignores_point_order_within_a_frame_but_not_frame_order():
     swapped = x.clone().reshape(4, 3, N, -1)
     swapped[:, [0, 1]] = swapped[:, [1, 0]]  # swap the contents of frames 0 and 1 (ids stay in place)
     assert not th.allclose(extractor(swapped.reshape(4, 3 * N, -1)), out, atol=1e-4)
+
+
+def test_keypoints_ignore_point_order_and_padding_within_frames_but_not_frame_order():
+    th.manual_seed(0)
+    n, pad = N, 7
+    extractor = KeypointPointNetExtractor(stacked_space(3), **SMALL, num_keypoints=4).double().eval()
+    padded_extractor = KeypointPointNetExtractor(stacked_space(3, n + pad), **SMALL, num_keypoints=4)
+    padded_extractor.double()
+    padded_extractor.load_state_dict(extractor.state_dict())
+    x = stacked_batch(3).double()
+    frames = x.reshape(4, 3, n, -1)
+    out = extractor(x)
+    permuted = frames[:, :, th.randperm(n)].reshape(4, 3 * n, -1)
+    th.testing.assert_close(extractor(permuted), out)
+    repeats = th.randint(0, n, (pad,))  # padding repeats points of each frame (its one-hot id with them)
+    padded = th.cat([frames, frames[:, :, repeats]], dim=2).reshape(4, 3 * (n + pad), -1)
+    th.testing.assert_close(padded_extractor.eval()(padded), out)
+    swapped = frames.clone()
+    swapped[:, [0, 1], :, :6] = swapped[:, [1, 0], :, :6]  # the contents of frames 0 and 1 (ids stay)
+    assert not th.allclose(extractor(swapped.reshape(4, 3 * n, -1)), out, atol=1e-4)
+
+
+def test_soft_keypoints_are_weighted_means_and_their_differences_follow_a_moving_body():
+    rng = np.random.default_rng(0)
+    body = rng.uniform(-0.2, 0.2, (10, 3))
+    scene = rng.uniform(-3, 3, (6, 3))  # static points the keypoint gives no weight
+    velocity = np.array([0.5, -0.25, 0.125])
+    frames = [np.r_[body + t * velocity, scene] for t in range(3)]
+    points = th.as_tensor(np.stack(frames), dtype=th.float64)  # (3 frames, 16, 3)
+    logits = th.tensor([50.0] * 10 + [-50.0] * 6, dtype=th.float64)[None, :, None].expand(3, -1, 1)
+    keypoints = soft_keypoints(logits, points)  # (3, 1, 3): the body's centroid per frame
+    expected = th.as_tensor(np.stack([f[:10].mean(0) for f in frames]))[:, None]
+    th.testing.assert_close(keypoints, expected)
+    temporal = latent_differences(keypoints.reshape(1, 3, 3))  # newest, then each frame's change
+    th.testing.assert_close(temporal[0, 3:], th.as_tensor(velocity).repeat(2))
+    # a copy of a point (padding) weighs as the point itself
+    padded = th.cat([points, points[:, :1].expand(-1, 5, -1)], dim=1)
+    th.testing.assert_close(soft_keypoints(th.zeros(3, 21, 1, dtype=th.float64), padded), points.mean(1, True))
+
+
+def test_keypoints_need_a_keypoint_and_features_for_the_frame_encoder():
+    with pytest.raises(ValueError, match="num_keypoints"):
+        KeypointPointNetExtractor(stacked_space(2), num_keypoints=0)
+    with pytest.raises(ValueError, match="keypoint_features"):
+        KeypointPointNetExtractor(stacked_space(2), features_dim=8, keypoint_features=8)
 
 
 def test_split_frames_recovers_the_frames_oldest_first():

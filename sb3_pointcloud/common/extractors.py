@@ -18,7 +18,11 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from sb3_pointcloud.common.checks import check_observation_keys
 from sb3_pointcloud.common.pointpatch import PointPatchExtractor, SpatioTemporalPointPatchExtractor
 from sb3_pointcloud.common.preprocessing import check_batch_shape, is_point_cloud_space, visual_key
-from sb3_pointcloud.common.temporal import LateFusionPointNetExtractor, MotionPointNetExtractor
+from sb3_pointcloud.common.temporal import (
+    KeypointPointNetExtractor,
+    LateFusionPointNetExtractor,
+    MotionPointNetExtractor,
+)
 from sb3_pointcloud.common.torch_layers import DrQCNNExtractor, PointNetExtractor, SparseConvExtractor
 
 #: Every extractor by its config name (``features_extractor_class="pointnet"`` in ``policy_kwargs`` or a zoo
@@ -29,6 +33,7 @@ EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {
     "cnn": DrQCNNExtractor,
     "pointnet_late": LateFusionPointNetExtractor,
     "pointnet_motion": MotionPointNetExtractor,
+    "pointnet_keypoints": KeypointPointNetExtractor,
     "pointpatch": PointPatchExtractor,
     "pointpatch_st": SpatioTemporalPointPatchExtractor,
 }

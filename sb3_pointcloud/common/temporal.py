@@ -13,6 +13,11 @@ its frames) and replay buffers are unchanged:
 - :class:`MotionPointNetExtractor` (``"pointnet_motion"``): relates points across frames. Every point of
   frame ``t > 0`` gets its displacement to the nearest point of frame ``t - 1`` as three extra features
   (zero in the first frame); PointNet then sees how each part of the scene moved, not only where it is.
+- :class:`KeypointPointNetExtractor` (``"pointnet_keypoints"``): reads velocity as a difference of
+  positions. Each frame is summarised by a shared PointNet *and* by learned keypoints, soft-argmax
+  positions over its points (the point-cloud form of the spatial softmax of https://arxiv.org/abs/1504.00702);
+  the features are the newest frame's and, as Flare does (https://arxiv.org/abs/2101.01857), each frame's
+  change from the one before, so a keypoint's displacement between frames is a feature, in metres.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from sb3_pointcloud.common.preprocessing import check_batch_shape, check_point_cloud_space
-from sb3_pointcloud.common.torch_layers import PointNetExtractor
+from sb3_pointcloud.common.torch_layers import PointNetExtractor, distinct_point_weights, mlp_ln
 from sb3_pointcloud.pointcloud.layout import PointCloudLayout, default_layout
 
 
@@ -144,3 +149,101 @@ class MotionPointNetExtractor(BaseFeaturesExtractor):
             motion = nearest_displacements(split_frames(observations, self.layout))
         motion = motion.reshape(observations.shape[0], -1, 3).to(observations.dtype)
         return self.encoder(th.cat([observations, motion], dim=-1))
+
+
+def soft_keypoints(logits: th.Tensor, points: th.Tensor) -> th.Tensor:
+    """Soft-argmax keypoints: ``(B, N, K)`` logits and ``(B, N, C)`` points (xyz first) -> ``(B, K, 3)``,
+    each keypoint the mean of the points' xyz under the softmax over points of its logits. Each point's
+    weight is divided by its copies in the sample, so padding by repeated points changes nothing."""
+    logits = logits + distinct_point_weights(points).log()[..., None]
+    return logits.softmax(dim=1).transpose(1, 2) @ points[..., :3]
+
+
+def latent_differences(z: th.Tensor) -> th.Tensor:
+    """Flare's temporal features: ``(B, k, D)`` per-frame latents, oldest first -> ``(B, k * D)``, the newest
+    frame's, then each frame's change from the one before (``z_1 - z_0, ..., z_(k-1) - z_(k-2)``)."""
+    return th.cat([z[:, -1:], z[:, 1:] - z[:, :-1]], dim=1).flatten(1)
+
+
+class KeypointPointNetExtractor(BaseFeaturesExtractor):
+    """Per-frame PointNet features and soft-argmax keypoints, with their changes between frames.
+
+    Each frame (its one-hot id dropped) gets a shared PointNet feature ``g_t`` and ``num_keypoints``
+    keypoints ``p_t``: a small per-point MLP scores every point for every keypoint, and a keypoint is the
+    softmax-weighted mean of the points' xyz (the spatial softmax of https://arxiv.org/abs/1504.00702 over
+    points instead of pixels). Both go through the latent differences of Flare (https://arxiv.org/abs/2101.01857),
+    ``[z_newest, z_1 - z_0, ..., z_newest - z_(k-2)]``: the keypoints' through a Linear layer alone, so that a
+    keypoint's displacement between frames reaches the heads in metres (``keypoint_features`` outputs), the
+    PointNet features' through Linear + LayerNorm (the rest). The one-hot early fusion of
+    https://arxiv.org/abs/2306.06799 ("Efficacy of multi-frame stacking") has to read a displacement from
+    max-pooled extremes of both frames at once.
+
+    Invariant to the order of points within a frame and to padding by repeated points (their softmax weight
+    is shared), not to the order of frames. A shift of the cloud shifts the keypoints and leaves their
+    differences alone.
+
+    :param observation_space: a stacked point-cloud ``PointCloudBox((k*N, C + k))`` (a plain ``Box`` is one
+        frame).
+    :param features_dim: output features.
+    :param num_keypoints: keypoints per frame.
+    :param keypoint_dims: widths of the per-point MLP that scores the points (LayerNorm + ReLU after each).
+    :param keypoint_features: outputs that are a linear map of the keypoints (default ``features_dim // 2``).
+    :param frame_features_dim: PointNet features of each frame (default ``features_dim``).
+    :param mlp_dims: widths of the shared PointNet's per-point MLP.
+    :param mixed_precision: ``"bf16"``, ``"auto"`` or ``None``, for the frame PointNet as for
+        :class:`PointNetExtractor` (the keypoints run in the observations' dtype: their positions are
+        what is read).
+    :param pointnet_kwargs: the frame PointNet's other :class:`PointNetExtractor` arguments.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        features_dim: int = 50,
+        num_keypoints: int = 16,
+        keypoint_dims: Sequence[int] = (64,),
+        keypoint_features: int | None = None,
+        frame_features_dim: int | None = None,
+        mlp_dims: Sequence[int] = (64, 128, 256),
+        mixed_precision: str | None = None,
+        **pointnet_kwargs: Any,
+    ):
+        _, self.layout = frame_layout(observation_space, type(self).__name__)
+        super().__init__(observation_space, features_dim)
+        if num_keypoints < 1:
+            raise ValueError(f"num_keypoints must be >= 1, got {num_keypoints}")
+        n, c = self.layout.points_per_frame, len(self.layout.frame_channels)
+        frame_space = spaces.Box(-float("inf"), float("inf"), (n, c))
+        frame_dim = features_dim if frame_features_dim is None else frame_features_dim
+        self.frame_encoder = PointNetExtractor(
+            frame_space, frame_dim, mlp_dims, mixed_precision=mixed_precision, **pointnet_kwargs
+        )
+        dims = list(keypoint_dims)
+        self.keypoint_scores = nn.Sequential(
+            mlp_ln(c, dims, last_activation=True), nn.Linear(dims[-1] if dims else c, num_keypoints)
+        )
+        keypoint_features = features_dim // 2 if keypoint_features is None else keypoint_features
+        if not 0 < keypoint_features < features_dim:
+            raise ValueError(f"keypoint_features must be in (0, {features_dim}), got {keypoint_features}")
+        k = self.layout.frame_stack
+        # metres stay metres: a LayerNorm would divide the keypoints by a per-sample scale
+        self.keypoint_head = nn.Linear(k * 3 * num_keypoints, keypoint_features)
+        self.frame_head = nn.Sequential(
+            nn.Linear(k * frame_dim, features_dim - keypoint_features), nn.LayerNorm(features_dim - keypoint_features)
+        )
+
+    def keypoints(self, frames: th.Tensor) -> th.Tensor:
+        """``(B, N, C)`` frames -> ``(B, num_keypoints, 3)`` soft-argmax keypoints."""
+        return soft_keypoints(self.keypoint_scores(frames), frames)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        check_batch_shape(observations, self._observation_space, type(self).__name__)
+        frames = split_frames(observations, self.layout)  # (B, k, N, C)
+        b, k, n, c = frames.shape
+        flat = frames.reshape(b * k, n, c)
+        keypoints = self.keypoints(flat).reshape(b, k, -1)
+        frame_features = self.frame_encoder(flat).reshape(b, k, -1).to(keypoints.dtype)  # fp32 under bf16
+        return th.cat(
+            [self.keypoint_head(latent_differences(keypoints)), self.frame_head(latent_differences(frame_features))],
+            dim=-1,
+        )
