@@ -104,7 +104,9 @@ def offsets_dataset(samples: int, frames: int | None = None) -> ProbeData:
         per_frame = obs.reshape(layout.frame_stack, layout.points_per_frame, -1)
         is_agent = per_frame[..., layout.index("r")] > per_frame[..., layout.index("g")]
         observable.append(bool(is_agent.any(axis=1).all() and (~is_agent).any(axis=1).all()))
-        centres = [sphere_centre(f[~a, :3], radius_range)[0] for f, a in zip(per_frame, is_agent, strict=True)]
+        centres = [
+            sphere_centre(f[~a, :3], radius_range)[0] for f, a in zip(per_frame, is_agent, strict=True)
+        ]
         geometric.append(centres[-1] - centres[-2] if len(centres) > 1 else np.zeros(3))
     space = env.observation_space
     env.close()
@@ -222,7 +224,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=3000)
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--encoders", default="pointnet,pointpatch_st", help=f"comma-separated, of {list(ENCODERS)}")
+    parser.add_argument(
+        "--encoders", default="pointnet,pointpatch_st", help=f"comma-separated, of {list(ENCODERS)}"
+    )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--critic", action="store_true", help="probe a Q head on random actions instead")
     parser.add_argument(
@@ -251,7 +255,9 @@ def main(argv: list[str] | None = None) -> None:
     test_observable = data.observable[:n_test]
     if args.frames is not None:
         # the data's own bounds: the sphere fits' velocity, and what the hidden clouds alone cost
-        error = data.geometric_velocity[:n_test][test_observable] - offsets[:n_test, 3:].numpy()[test_observable]
+        error = (
+            data.geometric_velocity[:n_test][test_observable] - offsets[:n_test, 3:].numpy()[test_observable]
+        )
         hidden = offsets[:n_test, 3:][~th.as_tensor(test_observable)]
         floor = (hidden.square().sum() / n_test).sqrt().item()
         print(

@@ -1,4 +1,4 @@
-"""Temporal encoders (late fusion, motion, keypoints): spaces, invariances, DrQ, buffer, augmentation, save/load."""
+"""Temporal encoders (late fusion, motion, keypoints): spaces, invariances, DrQ, buffer, save/load."""
 
 from __future__ import annotations
 
@@ -122,7 +122,8 @@ def test_soft_keypoints_are_weighted_means_and_their_differences_follow_a_moving
     th.testing.assert_close(temporal[0, 3:], th.as_tensor(velocity).repeat(2))
     # a copy of a point (padding) weighs as the point itself
     padded = th.cat([points, points[:, :1].expand(-1, 5, -1)], dim=1)
-    th.testing.assert_close(soft_keypoints(th.zeros(3, 21, 1, dtype=th.float64), padded), points.mean(1, True))
+    uniform = th.zeros(3, 21, 1, dtype=th.float64)
+    th.testing.assert_close(soft_keypoints(uniform, padded), points.mean(1, True))
 
 
 def test_keypoints_need_a_keypoint_and_features_for_the_frame_encoder():

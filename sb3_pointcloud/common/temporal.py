@@ -229,7 +229,8 @@ class KeypointPointNetExtractor(BaseFeaturesExtractor):
         # metres stay metres: a LayerNorm would divide the keypoints by a per-sample scale
         self.keypoint_head = nn.Linear(k * 3 * num_keypoints, keypoint_features)
         self.frame_head = nn.Sequential(
-            nn.Linear(k * frame_dim, features_dim - keypoint_features), nn.LayerNorm(features_dim - keypoint_features)
+            nn.Linear(k * frame_dim, features_dim - keypoint_features),
+            nn.LayerNorm(features_dim - keypoint_features),
         )
 
     def keypoints(self, frames: th.Tensor) -> th.Tensor:
@@ -244,6 +245,9 @@ class KeypointPointNetExtractor(BaseFeaturesExtractor):
         keypoints = self.keypoints(flat).reshape(b, k, -1)
         frame_features = self.frame_encoder(flat).reshape(b, k, -1).to(keypoints.dtype)  # fp32 under bf16
         return th.cat(
-            [self.keypoint_head(latent_differences(keypoints)), self.frame_head(latent_differences(frame_features))],
+            [
+                self.keypoint_head(latent_differences(keypoints)),
+                self.frame_head(latent_differences(frame_features)),
+            ],
             dim=-1,
         )
