@@ -19,8 +19,9 @@ moves by, then of the velocity alone (which no single frame holds), over all tes
 which both spheres have points in every frame (in the others one sphere hides the other, or the target is
 out of view, in some frame, and the velocity is not in the cloud: those few clouds, ~0.5%, alone cost
 ~0.26 m of the all-clouds RMSE). A line above the curves gives these bounds and the velocity RMSE of
-``benchmarks/geometric_floor.py``'s sphere fits (not learned) on the observable test clouds. The encoders are one-hot PointNet and
-PointPatch ST with the temporal experiment's kwargs.
+``benchmarks/geometric_floor.py``'s sphere fits (not learned) on the observable test clouds. The encoders
+are one-hot PointNet and PointPatch ST with the temporal experiment's kwargs (``--encoders`` adds the other
+temporal encoders: late fusion, motion, keypoints).
 
 ``--critic`` probes what DrQ's critic learns instead: the encoder and a Q head (features and action ->
 256 -> 256 -> 1) regress the bandit's reward ``-||offset - 20 a||`` of uniform random actions (the episode
@@ -261,8 +262,8 @@ def main(argv: list[str] | None = None) -> None:
         hidden = offsets[:n_test, 3:][~th.as_tensor(test_observable)]
         floor = (hidden.square().sum() / n_test).sqrt().item()
         print(
-            f"  {(~test_observable).sum()} of {n_test} test clouds miss a sphere in some frame; predicting zero "
-            f"velocity there alone costs {floor:.2f} m of velocity RMSE. Sphere fits (not learned, "
+            f"  {(~test_observable).sum()} of {n_test} test clouds miss a sphere in some frame; predicting "
+            f"zero velocity there alone costs {floor:.2f} m of velocity RMSE. Sphere fits (not learned, "
             f"benchmarks/geometric_floor.py) where observable: velocity RMSE "
             f"{np.sqrt(np.square(error).sum(axis=1).mean()):.2f} m",
             flush=True,
