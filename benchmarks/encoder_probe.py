@@ -51,7 +51,7 @@ from sb3_pointcloud.experiments.configs import REACHER3D_CPU_ENV_KWARGS, TEMPORA
 from sb3_pointcloud.pointcloud.layout import default_layout
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from geometric_floor import sphere_centre  # noqa: E402  (a sibling benchmark)
+from geometric_floor import sphere_centre  # a sibling benchmark (benchmarks/ on sys.path above)
 
 #: Reacher3D's ``action_scale``: an action moves the agent by 20 * a metres
 ACTION_SCALE = 20.0
