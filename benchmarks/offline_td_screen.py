@@ -84,7 +84,7 @@ def planet_agent(task: str, name: str) -> Any:
 
 def state_run(task: str, folder: Path, steps: int | None) -> Path:
     """The DrQ-state run folder of ``task`` under ``folder``, trained by the experiment runner unless done."""
-    run = folder / f"{task}-drq-state-3-frames" / "seed_0"
+    run = folder / slug(f"{task} {STATE_AGENT}") / "seed_0"
     if not (run / "model.zip").exists():
         cmd = [sys.executable, "-m", "sb3_pointcloud.experiments", "planet-100k", "--tasks", task]
         cmd += ["--agents", STATE_AGENT, "--seeds", "1", "--jobs", "1", "--out", str(folder)]
@@ -97,7 +97,8 @@ def state_run(task: str, folder: Path, steps: int | None) -> Path:
 
 
 def behaviour_policies(run: Path) -> list[Any]:
-    """The run's saved policies, oldest first: its checkpoints', then its final model."""
+    """The run's saved policies, oldest first: its checkpoints' (those an unfinished run keeps), then its
+    final model."""
     files = [*sorted(run.glob("checkpoints/step_*/model.zip")), run / "model.zip"]
     return [DrQ.load(f, device="cpu") for f in files]
 

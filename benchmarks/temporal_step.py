@@ -30,7 +30,8 @@ from sb3_pointcloud.experiments.hyperparams import agent_hyperparams
 from sb3_pointcloud.experiments.runner import get_algo
 from sb3_pointcloud.registry import make_env
 
-ENCODERS = ("PointNet one-hot", "PointNet late fusion", "PointPatch ST")
+#: the point-patch transformer last (the ablations are its)
+ENCODERS = ("PointNet one-hot", "PointNet late fusion", "PointNet keypoints", "PointPatch ST")
 
 
 #: The policies' ``mixed_precision`` per precision flag (``"fp32"``: ``None``, as ``"auto"`` resolves on a

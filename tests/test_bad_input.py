@@ -182,8 +182,9 @@ def test_the_replay_buffer_stores_good_transitions_and_rejects_bad_ones_untouche
 EXTRACTOR_SPACES = {name: IMAGE if name == "cnn" else CLOUD for name in EXTRACTORS}
 #: extractors that pool over the points: any number of points per sample is an input
 POOLED = ("pointnet", "sparseconv")
-#: extractors that split the frames by their place on the points axis and drop the one-hot frame ids
-FRAME_SPLITTING = ("pointnet_late", "pointnet_motion", "pointpatch_st")
+#: extractors that split the frames by their place on the points axis and drop the one-hot frame ids (the
+#: motion encoder splits them to match points, then reads every channel, the ids too)
+FRAME_SPLITTING = ("pointnet_late", "pointpatch_st", "pointnet_keypoints")
 
 
 def extractor_shape_acceptable(batch: th.Tensor, name: str, space: spaces.Box) -> bool:

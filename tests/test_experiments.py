@@ -291,6 +291,7 @@ def test_temporal_experiments_cover_the_encoders_and_frame_counts(tmp_path):
         "pointnet_late": {1, 2, 3},
         "pointnet_motion": {1, 2, 3},
         "pointpatch_st": {1, 2, 3},
+        "pointnet_keypoints": {1, 2, 3},
         None: {1, 2, 3},  # DrQ on the true state
     }
     # the state references learn with the point agents' RL settings: only the policy and augmentation differ

@@ -116,6 +116,7 @@ def test_the_extractor_registry_is_one_literal_filled_by_no_import():
     assert sorted(EXTRACTORS) == [
         "cnn",
         "pointnet",
+        "pointnet_keypoints",
         "pointnet_late",
         "pointnet_motion",
         "pointpatch",

@@ -201,13 +201,16 @@ def test_drq_smoke_run_saves_and_loads_with_each_encoder(name, k, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["pointnet_late", "pointnet_motion"])
+@pytest.mark.parametrize(
+    "name", ["pointnet_late", pytest.param("pointnet_motion", marks=pytest.mark.extended)]
+)
 def test_drq_learns_the_velocity_task_with_each_encoder(name):
     """DrQ on MovingReacher3D with 2 frames, in a tiny budget (64 points per frame, K = M = 1, 6000 steps):
     its deterministic policy beats the best single-frame policy (4.1 m), so it reads the target's velocity
     from the two frames (the ``temporal`` experiment's longer runs: docs/results.md, "Temporal encoding").
     Shown to fail untrained: with ``learning_starts=7000`` (no update in the 6000 steps) late fusion ended
-    at 11.84 m against the single-frame policy's 4.09 m."""
+    at 11.84 m against the single-frame policy's 4.09 m. The motion encoder's run (6.7 min) is an extended
+    check, outside the test command's budget: ``pytest -m extended``."""
     env = gym.make("sb3_pointcloud/MovingReacher3D-v0", frame_stack=2, num_points=64, image_size=42)
     model = DrQ(
         "PointCloudPolicy",
@@ -252,7 +255,7 @@ def test_temporal_figure_and_gains_table(tmp_path, capsys):
     out = capsys.readouterr().out
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     # every encoder's row: 5.1 m with 1 frame, 2.6 m with 2, a gain of 2.50 m
-    assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 5 and out.count("| 2.50 |") == 6
+    assert out.count("| 5.10 ± 0.10 | 2.60 ± 0.10 |") == 6 and out.count("| 2.50 |") == 7
     assert "| true state (MLP, the reference) | 5.60 ± 0.10 | 3.10 ± 0.10 |" in out
 
 

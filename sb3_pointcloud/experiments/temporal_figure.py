@@ -27,6 +27,7 @@ ENCODER_NAMES = {
     "pointnet": "PointNet one-hot (paper)",
     "pointnet_late": "PointNet late fusion",
     "pointnet_motion": "PointNet motion",
+    "pointnet_keypoints": "PointNet keypoints",
     "state": "true state (MLP, the reference)",
 }
 

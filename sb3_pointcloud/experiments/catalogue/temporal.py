@@ -28,6 +28,7 @@ TEMPORAL_ENCODERS = {
     "PointNet late fusion": "pointnet_late",
     "PointNet motion": "pointnet_motion",
     "PointPatch ST": "pointpatch_st",
+    "PointNet keypoints": "pointnet_keypoints",
 }
 #: Encoders whose kwargs are not the zoo entry's PointNet ones: the spatio-temporal point-patch transformer
 #: at CPU sizes (16 patches of 16 points per frame, width 64, 2 layers; for the 64-341 points per frame of the
@@ -150,6 +151,7 @@ RESTATED_AGENTS = (
     "DrQ PointPatch ST 2 frames",
     "DrQ PointNet one-hot 2 frames",
     "DrQ PointNet late fusion 2 frames",
+    "DrQ PointNet keypoints 2 frames",
     "DrQ state 2 frames",
     "Reacher3D DrQ PointPatch ST",
     "DrQ PointNet",
