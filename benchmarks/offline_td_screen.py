@@ -55,6 +55,7 @@ from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.envs.dmc import make_dmc
 from sb3_pointcloud.experiments.configs import get_experiment
 from sb3_pointcloud.experiments.hyperparams import agent_hyperparams, merge_overrides
+from sb3_pointcloud.experiments.runner import slug
 
 POINT_AGENT, STATE_AGENT = "DrQ PointNet one-hot 3 frames", "DrQ state 3 frames"
 #: Named variants: overrides of the PlaNet-100k point agent (issue 44's candidate fixes that exist)
