@@ -19,7 +19,8 @@ moves by, then of the velocity alone (which no single frame holds), over all tes
 which both spheres have points in every frame (in the others one sphere hides the other, or the target is
 out of view, in some frame, and the velocity is not in the cloud: those few clouds, ~0.5%, alone cost
 ~0.26 m of the all-clouds RMSE). A line above the curves gives these bounds and the velocity RMSE of
-``benchmarks/geometric_floor.py``'s sphere fits (not learned) on the observable test clouds. The encoders
+``benchmarks/geometric_floor.py``'s sphere fits and of the target's colour centroid (not learned) on the
+observable test clouds. The encoders
 are one-hot PointNet and PointPatch ST with the temporal experiment's kwargs (``--encoders`` adds the other
 temporal encoders: late fusion, motion, keypoints).
 
@@ -84,6 +85,8 @@ class ProbeData(NamedTuple):
     observable: np.ndarray
     #: ``(S, 3)``: the velocity of ``benchmarks/geometric_floor.py``'s sphere fits (NaN where hidden)
     geometric_velocity: np.ndarray
+    #: ``(S, 3)``: the velocity of the target's centroid (its points found by colour; NaN where hidden)
+    centroid_velocity: np.ndarray
 
 
 def offsets_dataset(samples: int, frames: int | None = None) -> ProbeData:
@@ -92,7 +95,7 @@ def offsets_dataset(samples: int, frames: int | None = None) -> ProbeData:
     env = make_env(frames)
     layout = default_layout(env.observation_space)
     radius_range = env.get_wrapper_attr("radius_range")
-    clouds, offsets, observable, geometric = [], [], [], []
+    clouds, offsets, observable, geometric, centroids = [], [], [], [], []
     for seed in range(samples):
         obs, _ = env.reset(seed=seed)
         clouds.append(obs)
@@ -109,6 +112,11 @@ def offsets_dataset(samples: int, frames: int | None = None) -> ProbeData:
             sphere_centre(f[~a, :3], radius_range)[0] for f, a in zip(per_frame, is_agent, strict=True)
         ]
         geometric.append(centres[-1] - centres[-2] if len(centres) > 1 else np.zeros(3))
+        means = [  # of the distinct points (padding repeats some)
+            np.unique(f[~a, :3], axis=0).mean(axis=0) if (~a).any() else np.full(3, np.nan)
+            for f, a in zip(per_frame, is_agent, strict=True)
+        ]
+        centroids.append(means[-1] - means[-2] if len(means) > 1 else np.zeros(3))
     space = env.observation_space
     env.close()
     return ProbeData(
@@ -118,6 +126,7 @@ def offsets_dataset(samples: int, frames: int | None = None) -> ProbeData:
         space,
         np.array(observable),
         np.array(geometric),
+        np.array(centroids),
     )
 
 
@@ -256,16 +265,19 @@ def main(argv: list[str] | None = None) -> None:
     test_observable = data.observable[:n_test]
     if args.frames is not None:
         # the data's own bounds: the sphere fits' velocity, and what the hidden clouds alone cost
-        error = (
-            data.geometric_velocity[:n_test][test_observable] - offsets[:n_test, 3:].numpy()[test_observable]
-        )
+        truth = offsets[:n_test, 3:].numpy()[test_observable]
+
+        def rmse_of(velocity: np.ndarray) -> float:
+            return float(np.sqrt(np.square(velocity[:n_test][test_observable] - truth).sum(axis=1).mean()))
+
         hidden = offsets[:n_test, 3:][~th.as_tensor(test_observable)]
         floor = (hidden.square().sum() / n_test).sqrt().item()
         print(
             f"  {(~test_observable).sum()} of {n_test} test clouds miss a sphere in some frame; predicting "
-            f"zero velocity there alone costs {floor:.2f} m of velocity RMSE. Sphere fits (not learned, "
-            f"benchmarks/geometric_floor.py) where observable: velocity RMSE "
-            f"{np.sqrt(np.square(error).sum(axis=1).mean()):.2f} m",
+            f"zero velocity there alone costs {floor:.2f} m of velocity RMSE. Not learned, where "
+            f"observable: velocity RMSE {rmse_of(data.geometric_velocity):.2f} m from sphere fits "
+            f"(benchmarks/geometric_floor.py), {rmse_of(data.centroid_velocity):.2f} m from the target's "
+            "colour centroid",
             flush=True,
         )
     for name in args.encoders.split(","):
