@@ -66,6 +66,17 @@ def encoder_kwargs(name: str) -> dict:
     return kwargs
 
 
+def state_groups(env: Any) -> list[tuple[str, slice]]:
+    """dm_control's observation keys of a DMC env and the slice of each in the flattened state, in order."""
+    spec = env.unwrapped._env.observation_spec()  # the flattened state's keys, in order
+    groups, start = [], 0
+    for key, array in spec.items():
+        size = int(np.prod(array.shape))
+        groups.append((key, slice(start, start + size)))
+        start += size
+    return groups
+
+
 def state_dataset(
     domain: str,
     task: str,
@@ -78,12 +89,7 @@ def state_dataset(
     last frame's state, the state's groups (dm_control observation key, its slice), the index where the
     held-out episodes begin, the cloud space."""
     env = make_dmc(domain, task, include_state=True, **(env_kwargs or {}))
-    spec = env.unwrapped._env.observation_spec()  # type: ignore[attr-defined]  # the flattened state's keys, in order
-    groups, start = [], 0
-    for key, array in spec.items():
-        size = int(np.prod(array.shape))
-        groups.append((key, slice(start, start + size)))
-        start += size
+    groups = state_groups(env)
     env.action_space.seed(seed)
     clouds: list[np.ndarray] = []
     states: list[np.ndarray] = []

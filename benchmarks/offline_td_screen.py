@@ -49,7 +49,7 @@ import yaml
 from stable_baselines3.common.logger import configure
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dmc_state_probe import linear_r2
+from dmc_state_probe import linear_r2, state_groups
 
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.envs.dmc import make_dmc
@@ -112,16 +112,12 @@ def collect(
     the two observation spaces (clouds, stacked state)."""
     domain, name = task.split("-", 1)
     env = make_dmc(domain, name, include_state=True)
-    spec = env.unwrapped._env.observation_spec()  # type: ignore[attr-defined]
-    groups, start = [], 0
-    for key, array in spec.items():
-        size = int(np.prod(array.shape))
-        groups.append((key, slice(start, start + size)))
-        start += size
+    groups = state_groups(env)
+    size = groups[-1][1].stop
     state_space = policies[-1].observation_space
-    frames = state_space.shape[0] // start
-    if frames * start != state_space.shape[0]:
-        raise ValueError(f"The state agent sees {state_space.shape}, not stacks of the {start} state numbers")
+    frames = state_space.shape[0] // size
+    if frames * size != state_space.shape[0]:
+        raise ValueError(f"The state agent sees {state_space.shape}, not stacks of the {size} state numbers")
     data: dict[str, list] = {k: [] for k in ("points", "next_points", "state", "next_state", "raw")}
     data.update(actions=[], rewards=[], dones=[], episode=[])
     n_random = round(episodes * random_share)
