@@ -9,7 +9,8 @@ no finished run), acted by the run's saved policies (its checkpoints and final m
 replay holds them; ``--random-share`` of the episodes by the random policy, as its first steps) in the
 point agents' env, so every transition has the stacked clouds *and* dm_control's state. The replay buffer
 of the run itself cannot be used: it holds the state vectors, from which not every task's scene can be
-rendered again.
+rendered again. The transitions are saved beside the state run; ``--reuse-data`` screens more variants on
+the same ones.
 
 Each variant is the PlaNet-100k point agent (``DrQ PointNet one-hot 3 frames`` at the CPU sizes, its zoo
 entry) with the variant's overrides, its replay buffer filled with the training episodes, trained by
@@ -157,6 +158,17 @@ def collect(
     return arrays, groups, space, state_space
 
 
+def load_data(path: Path, task: str, policies: list[Any]) -> tuple[dict[str, np.ndarray], list, Any, Any]:
+    """Transitions saved by an earlier screen (``--reuse-data``), with the spaces and groups of the task."""
+    domain, name = task.split("-", 1)
+    env = make_dmc(domain, name, include_state=True)
+    groups, space = state_groups(env), env.observation_space["points"]  # type: ignore[index]
+    env.close()
+    with np.load(path) as saved:
+        data = {key: saved[key] for key in saved.files}
+    return data, groups, space, policies[-1].observation_space
+
+
 def build(variant: dict[str, Any], task: str, point_space: Any, state_space: Any, seed: int) -> DrQ:
     """The point agent with ``variant``'s overrides (or the state agent for ``{"state": True}``), on a
     stand-in env of the right spaces (it never steps)."""
@@ -288,6 +300,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--no-state-reference", action="store_true")
+    parser.add_argument(
+        "--reuse-data", action="store_true", help="the episodes an earlier screen saved in --state-run"
+    )
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     variants = parse_variants(args.variants)
@@ -295,7 +310,14 @@ def main(argv: list[str] | None = None) -> None:
         variants["state"] = {"state": True}
     start = time.perf_counter()
     policies = behaviour_policies(state_run(args.task, Path(args.state_run), args.state_steps))
-    data, groups, point_space, state_space = collect(args.task, policies, args.episodes, args.random_share)
+    cache = Path(args.state_run) / f"{args.task}-screen-data-{args.episodes}-{args.random_share:g}.npz"
+    if args.reuse_data and cache.exists():  # the same episodes again (collecting them renders every step)
+        data, groups, point_space, state_space = load_data(cache, args.task, policies)
+    else:
+        data, groups, point_space, state_space = collect(
+            args.task, policies, args.episodes, args.random_share
+        )
+        np.savez_compressed(cache, **data)
     print(
         f"{args.task}: {len(data['episode'])} transitions of {args.episodes} episodes "
         f"({args.random_share:.0%} random, the rest by {len(policies)} saved DrQ-state policies; "

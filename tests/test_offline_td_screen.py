@@ -77,3 +77,23 @@ def test_the_screen_prints_a_row_per_variant_and_the_state_reference(state_run, 
     for row in rows.values():
         td = [float(v) for v in row.split("TD ")[1].split("end:")[0].split()]
         assert len(td) == 5 and all(np.isfinite(td)), row
+    # more variants on the saved transitions
+    assert list(state_run.glob("cartpole-swingup-screen-data-2-*.npz"))
+    offline_td_screen.main(
+        [
+            "--task",
+            "cartpole-swingup",
+            "--state-run",
+            str(state_run),
+            "--episodes",
+            "2",
+            "--updates",
+            "5",
+            "--variants",
+            "orthogonal",
+            "--no-state-reference",
+            "--reuse-data",
+        ]
+    )
+    again = capsys.readouterr().out.splitlines()
+    assert again[0].startswith("cartpole-swingup: 250 transitions") and again[1].split()[0] == "orthogonal"
