@@ -22,7 +22,7 @@ def test_encoder_probe_prints_a_curve_per_encoder(mode):
     assert lines[0].startswith(f"{task}, 24 clouds (distinct points per cloud: median"), run.stdout
     assert ("critic's best action" in lines[0]) == critic, lines[0]
     if mode == "moving":  # the data's bounds, then the curves
-        assert "test clouds miss a sphere" in lines[1] and "Sphere fits" in lines[1], lines[1]
+        assert "test clouds miss a sphere" in lines[1] and "from sphere fits" in lines[1], lines[1]
         lines = lines[1:]
     rows = {line.split()[0]: line.split("(")[0].split()[1:] for line in lines[1:]}
     assert set(rows) == {"pointnet", "pointpatch_st"}, run.stdout
