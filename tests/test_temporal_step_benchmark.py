@@ -21,6 +21,7 @@ def test_temporal_step_times_each_encoder_and_the_ablation():
     assert labels == [
         "DrQ PointNet one-hot 1 frame",
         "DrQ PointNet late fusion 1 frame",
+        "DrQ PointNet keypoints 1 frame",
         "DrQ PointPatch ST 1 frame",
         "DrQ PointPatch ST 1 frame, copies one by one",
         "DrQ PointNet one-hot 1 frame, next-state passes",
