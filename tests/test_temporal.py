@@ -273,6 +273,6 @@ def test_chase_figure_reads_the_mean_distance_per_step(tmp_path, capsys):
     out = capsys.readouterr().out
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     # -return / 10 steps: 6.1 m per step with 1 frame, 3.1 m with 2 (the final-step distance is not used)
-    # the CNN and one-hot PointNet with 1 and 2 frames, the other three encoders with 2
+    # the CNN and one-hot PointNet with 1 and 2 frames, the other four encoders with 2
     assert out.count("| 6.10 ± 0.10 | 3.10 ± 0.10 | 3.00 |") == 2
-    assert out.count("| - | 3.10 ± 0.10 | - |") == 3
+    assert out.count("| - | 3.10 ± 0.10 | - |") == 4
