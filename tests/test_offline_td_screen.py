@@ -54,23 +54,25 @@ def test_variants_by_name_or_overrides_and_a_clear_error_otherwise():
         offline_td_screen.parse_variants("lr=0.1")
 
 
+def _screen(state_run, capsys, *args: str) -> list[str]:
+    """The screen's printout on the cartpole stand-in: 2 episodes, 5 updates per variant."""
+    common = [
+        "--task",
+        "cartpole-swingup",
+        "--state-run",
+        str(state_run),
+        "--episodes",
+        "2",
+        "--updates",
+        "5",
+    ]
+    offline_td_screen.main([*common, *args])
+    return capsys.readouterr().out.splitlines()
+
+
 @pytest.mark.slow
 def test_the_screen_prints_a_row_per_variant_and_the_state_reference(state_run, capsys):
-    offline_td_screen.main(
-        [
-            "--task",
-            "cartpole-swingup",
-            "--state-run",
-            str(state_run),
-            "--episodes",
-            "2",
-            "--updates",
-            "5",
-            "--variants",
-            "as-built,frozen",
-        ]
-    )
-    lines = capsys.readouterr().out.splitlines()
+    lines = _screen(state_run, capsys, "--variants", "as-built,frozen")
     assert lines[0].startswith("cartpole-swingup: 250 transitions of 2 episodes"), lines
     rows = {line.split()[0]: line for line in lines[1:]}
     assert set(rows) == {"as-built", "frozen", "state"}, lines
@@ -79,21 +81,5 @@ def test_the_screen_prints_a_row_per_variant_and_the_state_reference(state_run, 
         assert len(td) == 5 and all(np.isfinite(td)), row
     # more variants on the saved transitions
     assert list(state_run.glob("cartpole-swingup-screen-data-2-*.npz"))
-    offline_td_screen.main(
-        [
-            "--task",
-            "cartpole-swingup",
-            "--state-run",
-            str(state_run),
-            "--episodes",
-            "2",
-            "--updates",
-            "5",
-            "--variants",
-            "orthogonal",
-            "--no-state-reference",
-            "--reuse-data",
-        ]
-    )
-    again = capsys.readouterr().out.splitlines()
+    again = _screen(state_run, capsys, "--variants", "orthogonal", "--no-state-reference", "--reuse-data")
     assert again[0].startswith("cartpole-swingup: 250 transitions") and again[1].split()[0] == "orthogonal"
