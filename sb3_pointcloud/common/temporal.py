@@ -48,6 +48,15 @@ def split_frames(observations: th.Tensor, layout: PointCloudLayout) -> th.Tensor
     return observations[..., :c].reshape(b, layout.frame_stack, n, c)
 
 
+def frame_pointnet(
+    layout: PointCloudLayout, features_dim: int, mlp_dims: Sequence[int], **pointnet_kwargs: Any
+) -> PointNetExtractor:
+    """A PointNet for one frame of ``layout`` (its channels without the one-hot frame id)."""
+    n, c = layout.points_per_frame, len(layout.frame_channels)
+    frame_space = spaces.Box(-float("inf"), float("inf"), (n, c))
+    return PointNetExtractor(frame_space, features_dim, mlp_dims, **pointnet_kwargs)
+
+
 def nearest_displacements(frames: th.Tensor) -> th.Tensor:
     """``(B, k, N, C)`` frames -> ``(B, k, N, 3)``: each point's xyz minus its nearest neighbour's in the
     previous frame (zeros for the first frame)."""
@@ -94,11 +103,9 @@ class LateFusionPointNetExtractor(BaseFeaturesExtractor):
     ):
         _, self.layout = frame_layout(observation_space, type(self).__name__)
         super().__init__(observation_space, features_dim)
-        n, c = self.layout.points_per_frame, len(self.layout.frame_channels)
-        frame_space = spaces.Box(-float("inf"), float("inf"), (n, c))
         frame_dim = features_dim if frame_features_dim is None else frame_features_dim
-        self.frame_encoder = PointNetExtractor(
-            frame_space, frame_dim, mlp_dims, mixed_precision=mixed_precision, **pointnet_kwargs
+        self.frame_encoder = frame_pointnet(
+            self.layout, frame_dim, mlp_dims, mixed_precision=mixed_precision, **pointnet_kwargs
         )
         self.fusion = nn.Sequential(
             nn.Linear(self.layout.frame_stack * frame_dim, features_dim), nn.LayerNorm(features_dim)
@@ -212,12 +219,11 @@ class KeypointPointNetExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim)
         if num_keypoints < 1:
             raise ValueError(f"num_keypoints must be >= 1, got {num_keypoints}")
-        n, c = self.layout.points_per_frame, len(self.layout.frame_channels)
-        frame_space = spaces.Box(-float("inf"), float("inf"), (n, c))
         frame_dim = features_dim if frame_features_dim is None else frame_features_dim
-        self.frame_encoder = PointNetExtractor(
-            frame_space, frame_dim, mlp_dims, mixed_precision=mixed_precision, **pointnet_kwargs
+        self.frame_encoder = frame_pointnet(
+            self.layout, frame_dim, mlp_dims, mixed_precision=mixed_precision, **pointnet_kwargs
         )
+        c = len(self.layout.frame_channels)
         dims = list(keypoint_dims)
         self.keypoint_scores = nn.Sequential(
             mlp_ln(c, dims, last_activation=True), nn.Linear(dims[-1] if dims else c, num_keypoints)
