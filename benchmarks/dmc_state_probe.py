@@ -20,6 +20,10 @@ position R^2 points at the frame stacking, a low position R^2 at the cloud itsel
 
 The held-out set is the last sixth of the episodes (whole episodes, so no frame of it is seen in training).
 
+``--save-encoder FILE`` (one encoder) saves the probe-trained encoder's weights (its ``state_dict``), which
+``DrQ(..., policy_kwargs=dict(encoder_weights=FILE, encoder_lr_scale=0.0))`` loads, frozen: issue 44's
+second bound, an agent whose encoder carries the state by construction.
+
 ``--model RUN`` (a run folder or its ``model.zip``) asks the same of a *trained* agent instead: a ridge
 regression (linear, fitted on the training clouds) from its critic encoder's frozen features to the state,
 beside the same encoder class freshly initialised (seed 0). A trained encoder that carries less of the state
@@ -137,9 +141,11 @@ def probe(
     lr: float,
     space: spaces.Space,
     shift: float | list[float] | None = None,
+    save_to: str | None = None,
 ) -> np.ndarray:
     """Held-out R^2 per state dimension of encoder ``name`` + head after ``steps`` supervised steps (on
-    clouds shifted by ``RandomShift3D(c=shift)`` where ``shift`` is given)."""
+    clouds shifted by ``RandomShift3D(c=shift)`` where ``shift`` is given); ``save_to``: a file for the
+    trained encoder's ``state_dict``."""
     th.manual_seed(0)
     targets = standardised(states, test_start)
     encoder = get_extractor_class(name)(space, DMC_FEATURES_DIM, **encoder_kwargs(name))
@@ -157,6 +163,9 @@ def probe(
         optimizer.step()
     with th.no_grad():
         predicted = th.cat([head(encoder(chunk)) for chunk in clouds[test_start:].split(256)])
+    if save_to is not None:
+        Path(save_to).parent.mkdir(parents=True, exist_ok=True)
+        th.save(encoder.state_dict(), save_to)
     return held_out_r2(predicted, targets[test_start:])
 
 
@@ -227,7 +236,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--random-data", action="store_true", help="with --model: random-policy episodes, not the agent's"
     )
+    parser.add_argument(
+        "--save-encoder", metavar="FILE", help="save the probe-trained encoder's state_dict (one encoder)"
+    )
     args = parser.parse_args(argv)
+    if args.save_encoder and (args.model or "," in args.encoders):
+        parser.error("--save-encoder saves one probe-trained encoder: pass one --encoders and no --model")
     th.set_num_threads(args.threads)
     widths = None if args.shift is None else [float(v) for v in args.shift.split(",")]
     shift: float | list[float] | None = widths[0] if widths is not None and len(widths) == 1 else widths
@@ -262,8 +276,10 @@ def main(argv: list[str] | None = None) -> None:
         return
     for name in args.encoders.split(","):
         start = time.perf_counter()
-        r2 = probe(name, clouds, states, test_start, args.steps, args.lr, space, shift)
+        r2 = probe(name, clouds, states, test_start, args.steps, args.lr, space, shift, args.save_encoder)
         print(f"  {name:<14} {cells(r2, groups)}   ({time.perf_counter() - start:.0f} s)", flush=True)
+    if args.save_encoder:
+        print(f"encoder weights: {args.save_encoder}")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import dmc_state_probe  # noqa: E402
 
+from sb3_pointcloud.experiments.configs import DMC_FEATURES_DIM  # noqa: E402
+
 
 def test_linear_r2_is_one_for_a_linear_map_and_near_zero_for_noise():
     generator = th.Generator().manual_seed(0)
@@ -39,12 +41,38 @@ def _run(*args: str) -> list[str]:
     return run.stdout.splitlines()
 
 
-def test_the_supervised_probe_prints_r2_per_state_group():
-    lines = _run("--samples", "300", "--steps", "3", "--encoders", "pointnet", "--shift", "0.04,0,0.04")
+def test_the_supervised_probe_prints_r2_per_state_group_and_saves_an_encoder_the_agent_loads(tmp_path):
+    file = tmp_path / "encoder.pt"
+    lines = _run(
+        "--samples", "300", "--steps", "3", "--encoders", "pointnet", "--shift", "0.04,0,0.04",
+        "--save-encoder", str(file),
+    )  # fmt: skip
     assert lines[0].startswith("cartpole-swingup: 300 random-policy stacked clouds"), lines
     assert "trained on clouds shifted by c=0.04,0,0.04" in lines[0], lines
     row = lines[1].split()
     assert row[0] == "pointnet" and row[1] == "position" and row[5] == "velocity", lines
+    assert lines[2] == f"encoder weights: {file}", lines
+    # the PlaNet-100k point agent's encoder takes them (issue 44's second bound)
+    from sb3_pointcloud.drq import DrQ
+    from sb3_pointcloud.envs.dmc import make_dmc
+
+    features_extractor_kwargs = dict(
+        features_dim=DMC_FEATURES_DIM, **dmc_state_probe.encoder_kwargs("pointnet")
+    )
+    policy_kwargs = dict(
+        features_extractor_kwargs=features_extractor_kwargs, encoder_weights=str(file), encoder_lr_scale=0.0
+    )
+    model = DrQ(
+        "PointCloudPolicy", make_dmc("cartpole", "swingup"), policy_kwargs=policy_kwargs, buffer_size=10
+    )
+    saved = th.load(file, weights_only=True)
+    assert all(th.equal(model.policy.encoder.state_dict()[k], v) for k, v in saved.items())
+
+
+def test_save_encoder_takes_one_probe_encoder(capsys):
+    with pytest.raises(SystemExit):
+        dmc_state_probe.main(["--encoders", "pointnet,pointnet_late", "--save-encoder", "x.pt"])
+    assert "--save-encoder saves one probe-trained encoder" in capsys.readouterr().err
 
 
 def test_the_model_probe_compares_a_trained_agent_with_a_fresh_encoder(tmp_path):

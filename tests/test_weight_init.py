@@ -91,3 +91,40 @@ def test_one_learning_rate_keeps_one_parameter_group():
     """The default keeps the critic optimizer as it was (models saved before the option load unchanged)."""
     model = DrQ("PointCloudPolicy", RandomCloudEnv(n_points=16), policy_kwargs=dict(net_arch=[16]), **TINY)
     assert len(model.policy.critic.optimizer.param_groups) == 1
+
+
+def test_pretrained_encoder_weights_are_loaded_copied_to_the_target_and_saved_without_their_file(tmp_path):
+    """``encoder_weights``: a ``state_dict`` file loaded into the encoder (and the target's copy); with
+    ``encoder_lr_scale=0`` it stays as loaded while the heads learn; the saved agent loads without it."""
+    env = RandomCloudEnv(n_points=16)
+    source = DrQ("PointCloudPolicy", env, policy_kwargs=dict(net_arch=[16]), **TINY)
+    weights = {k: v + 0.5 for k, v in source.policy.encoder.state_dict().items()}  # unlike any init
+    file = tmp_path / "encoder.pt"
+    th.save(weights, file)
+    kwargs = dict(net_arch=[16], encoder_weights=str(file), encoder_lr_scale=0.0)
+    model = DrQ("PointCloudPolicy", env, policy_kwargs=kwargs, **TINY)
+    for name, value in weights.items():
+        assert th.equal(model.policy.encoder.state_dict()[name], value), name
+        assert th.equal(model.policy.target_encoder.state_dict()[name], value), name
+    model.learn(40)
+    for name, value in weights.items():
+        assert th.equal(model.policy.encoder.state_dict()[name], value), name
+    obs, _ = env.reset(seed=1)
+    action = model.predict(obs, deterministic=True)[0]
+    model.save(tmp_path / "model")
+    file.unlink()
+    loaded = DrQ.load(tmp_path / "model", env=env)
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+    assert "encoder_weights" not in loaded.policy_kwargs
+
+
+def test_encoder_weights_that_are_missing_or_do_not_fit_are_refused(tmp_path):
+    env = RandomCloudEnv(n_points=16)
+    with pytest.raises(FileNotFoundError, match="encoder_weights: no file"):
+        DrQ("PointCloudPolicy", env, policy_kwargs=dict(encoder_weights=str(tmp_path / "none.pt")), **TINY)
+    small = DrQ(
+        "PointCloudPolicy", env, policy_kwargs=dict(features_extractor_kwargs=dict(mlp_dims=[8])), **TINY
+    )
+    th.save(small.policy.encoder.state_dict(), tmp_path / "small.pt")
+    with pytest.raises(ValueError, match="does not fit the encoder"):
+        DrQ("PointCloudPolicy", env, policy_kwargs=dict(encoder_weights=str(tmp_path / "small.pt")), **TINY)

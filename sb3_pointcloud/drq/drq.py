@@ -194,6 +194,8 @@ class DrQ(SAC):
             raise TypeError(
                 f"DrQ needs a DrQPolicy (DrQ's gradient routing), got {type(self.policy).__name__}"
             )
+        # Pre-trained encoder weights are now the policy's own: a saved agent loads without their file
+        self.policy_kwargs = {k: v for k, v in self.policy_kwargs.items() if k != "encoder_weights"}
         self.augment = make_augmentation(self.augmentations, self.observation_space).to(self.device)
         # The temperature optimizer of the paper's released configs (Adam, betas (0.5, 0.999)), not SB3's
         if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:

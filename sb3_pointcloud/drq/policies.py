@@ -12,6 +12,7 @@ In SB3, by contrast, a shared extractor is trained by the actor loss only.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import torch as th
@@ -45,6 +46,23 @@ def orthogonal_init(module: nn.Module) -> None:
             nn.init.zeros_(module.bias)
 
 
+def load_encoder_weights(encoder: nn.Module, file: str) -> None:
+    """Load a ``state_dict`` file into ``encoder`` (all its keys, shapes checked), with errors that name the
+    file."""
+    if not Path(file).is_file():
+        raise FileNotFoundError(f"encoder_weights: no file {file!r} (a th.save'd state_dict of the encoder)")
+    state = th.load(file, map_location="cpu", weights_only=True)
+    if not isinstance(state, dict):
+        raise TypeError(f"encoder_weights: {file!r} holds a {type(state).__name__}, not a state_dict")
+    try:
+        encoder.load_state_dict(state)
+    except RuntimeError as error:
+        raise ValueError(
+            f"encoder_weights: {file!r} does not fit the encoder {type(encoder).__name__} (another "
+            f"extractor, its sizes or the frame count differ): {error}"
+        ) from error
+
+
 class DrQPolicy(PointCloudPolicy):
     """Actor-critic policy with DrQ's gradient routing (see the module docstring).
 
@@ -61,6 +79,11 @@ class DrQPolicy(PointCloudPolicy):
     :param encoder_lr_scale: the encoder's learning rate as a multiple of the Q heads' (default 1: one rate,
         as the paper and DrQ; 0 freezes the encoder at its init, a bound of issue 44). A constant scale on the
         gradient would do nothing under Adam, which normalises it away; the rate is what moves the encoder.
+    :param encoder_weights: a file holding the encoder's ``state_dict`` (``th.save(extractor.state_dict(),
+        file)``, e.g. ``benchmarks/dmc_state_probe.py --save-encoder``), loaded into the encoder before the
+        target critic copies it (after ``weight_init``). With ``encoder_lr_scale=0`` the encoder stays as
+        pre-trained: issue 44's second bound. The file is read once, when the policy is built; a saved agent
+        holds the weights itself and loads without it.
     :param kwargs: the other parameters are those of :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`
         (there is no ``share_features_extractor``: the encoder is always shared, DrQ-style).
     """
@@ -88,6 +111,7 @@ class DrQPolicy(PointCloudPolicy):
         mixed_precision: str | None = AUTO_PRECISION,
         weight_init: str | None = None,
         encoder_lr_scale: float = 1.0,
+        encoder_weights: str | None = None,
     ):
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
@@ -95,6 +119,7 @@ class DrQPolicy(PointCloudPolicy):
             raise ValueError(f"encoder_lr_scale must be >= 0, got {encoder_lr_scale}")
         self.weight_init = weight_init
         self.encoder_lr_scale = float(encoder_lr_scale)
+        self.encoder_weights = encoder_weights
         super().__init__(
             observation_space,
             action_space,
@@ -130,6 +155,8 @@ class DrQPolicy(PointCloudPolicy):
         if self.weight_init == "orthogonal":  # before the target copies the critic
             self.critic.apply(orthogonal_init)
             self.actor.apply(orthogonal_init)
+        if self.encoder_weights is not None:
+            load_encoder_weights(self.critic.features_extractor, self.encoder_weights)
         self.actor.optimizer = self.optimizer_class(
             self.actor_head_parameters(),
             lr=lr_schedule(1),  # type: ignore[call-arg]
