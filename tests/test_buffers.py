@@ -13,7 +13,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 from sb3_pointcloud.common import buffers as buffers_module
@@ -142,8 +142,14 @@ def assert_same_samples(
         ours = ours_buf.sample(batch_size) if trial else ours_buf._get_samples(every_slot)
         np.random.seed(seed + trial)
         ref = ref_buf.sample(batch_size) if trial else ref_buf._get_samples(every_slot)
-        for name in ("actions", "dones", "rewards"):
+        for name in ("actions", "dones"):
             th.testing.assert_close(getattr(ours, name), getattr(ref, name), rtol=0, atol=0)
+        if ref.discounts is None:
+            assert ours.discounts is None
+            th.testing.assert_close(ours.rewards, ref.rewards, rtol=0, atol=0)
+        else:  # the n-step return's, equal up to float32 rounding (SB3 takes the powers in float32)
+            th.testing.assert_close(ours.discounts, ref.discounts, rtol=1e-6, atol=0)
+            th.testing.assert_close(ours.rewards, ref.rewards, rtol=1e-6, atol=1e-6)
         for name in ("observations", "next_observations"):
             o, r = getattr(ours, name), getattr(ref, name)
             if isinstance(r, dict):
@@ -179,6 +185,56 @@ def test_same_samples_as_sb3(frame_stack, n_envs, use_dict, n_steps):
     fill([ours, ref], [env_fn] * n_envs, n_steps)
     assert ours.full == ref.full == (n_steps * n_envs >= 60) and ours.pos == ref.pos
     assert_same_samples(ours, ref, env.layout)
+
+
+@pytest.mark.parametrize("frame_stack", [1, 3])
+@pytest.mark.parametrize("n_envs", [1, 2])
+@pytest.mark.parametrize("n_steps", [25, 100])
+def test_n_step_returns_are_sb3s(frame_stack, n_envs, n_steps):
+    """``n_steps=3``: the same returns, discounts, dones and next observations as SB3's NStepReplayBuffer,
+    across episode ends, timeouts, the newest transition and the wrap-around of a full buffer."""
+
+    def env_fn():
+        return SyntheticPointCloudEnv(frame_stack, points_per_frame=8)
+
+    env = env_fn()
+    ours = PointCloudReplayBuffer(
+        60, env.observation_space, env.action_space, "cpu", n_envs, n_steps=3, gamma=0.9
+    )
+    ref = NStepReplayBuffer(60, env.observation_space, env.action_space, "cpu", n_envs, n_steps=3, gamma=0.9)
+    fill([ours, ref], [env_fn] * n_envs, n_steps)
+    assert_same_samples(ours, ref, env.layout)
+    np.random.seed(0)
+    discounts = ours.sample(200).discounts
+    np.testing.assert_allclose(np.unique(discounts.numpy()), [0.729, 0.81, 0.9], rtol=1e-6)  # 3, 2, 1 steps
+
+
+def test_n_step_returns_of_dict_observations_take_the_last_steps_state():
+    env = SyntheticPointCloudEnv(3, points_per_frame=8, use_dict=True)
+    one = PointCloudReplayBuffer(60, env.observation_space, env.action_space, "cpu")
+    three = PointCloudReplayBuffer(60, env.observation_space, env.action_space, "cpu", n_steps=3, gamma=0.5)
+    fill([one, three], [lambda: SyntheticPointCloudEnv(3, points_per_frame=8, use_dict=True)], 40)
+    slots = np.arange(three.size())
+    np.random.seed(0)
+    samples = three._get_samples(slots)
+    steps = np.round(np.log(samples.discounts.numpy()[:, 0]) / np.log(0.5)).astype(int)
+    assert set(steps) == {1, 2, 3}
+    last = slots + steps - 1
+    np.testing.assert_array_equal(
+        samples.next_observations["state"].numpy(), three.extra_next_obs["state"][last, 0]
+    )
+    np.random.seed(0)
+    ends = one._get_samples(last)
+    assert_points_close(samples.next_observations["points"], ends.next_observations["points"], env.layout)
+    th.testing.assert_close(samples.dones, ends.dones, rtol=0, atol=0)
+    rewards = sum(0.5**m * three.rewards[slots + m, 0] * (m < steps) for m in range(3))
+    np.testing.assert_allclose(samples.rewards.numpy()[:, 0], rewards, rtol=1e-6)
+
+
+def test_n_steps_must_be_a_whole_number():
+    env = SyntheticPointCloudEnv()
+    with pytest.raises(ValueError, match="n_steps"):
+        PointCloudReplayBuffer(10, env.observation_space, env.action_space, n_steps=0)
 
 
 def test_xyz_per_frame_scale_and_bad_coordinates():

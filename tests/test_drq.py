@@ -154,6 +154,34 @@ def test_target_is_mean_over_k_augmentations():
     assert plain.n_target_copies == 1 and plain.n_estimate_copies == 1 and len(plain.augment) == 0
 
 
+@pytest.mark.parametrize("kind", ["box", "dict"])
+def test_n_step_returns_reach_the_point_cloud_buffer_and_the_target(kind, tmp_path, recwarn, monkeypatch):
+    """``DrQ(n_steps=3)``: the point-cloud buffer sums 3 rewards and discounts the bootstrap by gamma^m
+    (DrQ-v2's n-step return), without SB3's warning that n_steps is ignored; saved and loaded alike."""
+    env = make_env(kind)
+    model = DrQ("PointCloudPolicy", env, n_steps=3, gamma=0.9, policy_kwargs=dict(net_arch=[16]), **TINY)
+    assert (model.replay_buffer.n_steps, model.replay_buffer.gamma) == (3, 0.9)
+    assert not [w for w in recwarn if "n_steps" in str(w.message)]
+    targets = []
+    compute_target = model.compute_target
+    monkeypatch.setattr(
+        model,
+        "compute_target",
+        lambda *a: targets.append(a[3]) or compute_target(*a),  # (.., discounts, ..)
+    )
+    model.learn(40)
+    assert targets and all(isinstance(d, th.Tensor) and d.shape == (TINY["batch_size"], 1) for d in targets)
+    steps = np.log(th.cat(targets).numpy()) / np.log(0.9)
+    np.testing.assert_allclose(steps, steps.round(), atol=1e-5)
+    assert set(steps.round().flatten()) <= {1, 2, 3} and 3 in steps.round()
+    obs, _ = env.reset(seed=1)
+    action = model.predict(obs, deterministic=True)[0]
+    model.save(tmp_path / "model")
+    loaded = DrQ.load(tmp_path / "model", env=env)
+    assert loaded.replay_buffer.n_steps == 3
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+
+
 def test_target_of_an_all_terminal_batch_is_the_reward(monkeypatch):
     """A batch whose every transition ends its episode (a bandit) gets eq. 3's value, r, without any
     next-state pass; one non-terminal row brings the K passes back."""

@@ -97,6 +97,12 @@ class PointCloudReplayBuffer(ReplayBuffer):
     ``optimize_memory_usage`` is accepted for signature compatibility and ignored: frames are never
     duplicated anyway, and timeouts are always supported.
 
+    n-step returns (``n_steps > 1``, as SB3's ``NStepReplayBuffer``; DrQ-v2 uses 3): a sample of step ``t``
+    returns ``r_t + gamma r_(t+1) + ... + gamma^(m-1) r_(t+m-1)`` as its reward, the next observation and
+    ``done`` of step ``t+m-1`` and ``discounts = gamma^m``, where ``m <= n`` stops at the episode's end
+    (termination or timeout) and at the newest transition (whose successor is not stored yet). Nothing more
+    is stored: the sums are taken at sample time. ``DrQ(n_steps=n)`` passes ``n`` and its ``gamma``.
+
     :param buffer_size: Max number of transitions in the buffer (split over the envs, as in SB3)
     :param observation_space: a point-cloud ``Box((k * N, C))`` (ideally a ``PointCloudBox``), or a
         ``Dict`` with a ``"points"`` point-cloud entry and other ``Box`` entries (e.g. ``"state"``),
@@ -112,9 +118,14 @@ class PointCloudReplayBuffer(ReplayBuffer):
     :param max_xyz_step: warn when a frame's int16 coordinate step exceeds this (metres; ``None``: never)
     :param integer_channels: names of integer-valued channels (``None``: automatic, see above)
     :param frame_headroom: extra frames of the ring, as a fraction of its minimum size
+    :param n_steps: steps of the n-step return (1: the one-step transition)
+    :param gamma: the discount of the n-step return
     """
 
     observation_space: spaces.Box | spaces.Dict  # type: ignore[assignment]
+    # class-level defaults, so that buffers pickled before n-step returns sample as they did
+    n_steps: int = 1
+    gamma: float = 0.99
 
     def __init__(
         self,
@@ -129,7 +140,12 @@ class PointCloudReplayBuffer(ReplayBuffer):
         integer_channels: Sequence[str] | None = None,
         frame_headroom: float = 0.02,
         max_xyz_step: float | None = 1e-3,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ):
+        if int(n_steps) != n_steps or n_steps < 1:
+            raise ValueError(f"n_steps must be a whole number >= 1, got {n_steps}")
+        self.n_steps, self.gamma = int(n_steps), float(gamma)
         # BaseBuffer only: ReplayBuffer.__init__ would allocate full float32 observation arrays
         super(ReplayBuffer, self).__init__(
             buffer_size, observation_space, action_space, device, n_envs=n_envs
@@ -516,9 +532,14 @@ class PointCloudReplayBuffer(ReplayBuffer):
     ) -> ReplayBufferSamples | DictReplayBufferSamples:
         # Sample randomly the env idx (same RNG calls as SB3)
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        # the transition whose next_obs and done end the sample: its own, or the n-step return's last
+        next_inds, rewards, discounts = batch_inds, None, None
+        if self.n_steps > 1:
+            next_inds, rewards, discounts = self._n_step_returns(batch_inds, env_indices, env)
         # (2, batch, k) cells: obs frames then next_obs frames
-        counters = (
-            self.frame_indices[batch_inds, env_indices].reshape(len(batch_inds), 2, -1).transpose(1, 0, 2)
+        k = self.layout.frame_stack
+        counters = np.stack(
+            [self.frame_indices[batch_inds, env_indices, :k], self.frame_indices[next_inds, env_indices, k:]]
         )
         points = self._decode(
             counters % self.num_frame_cells, self.device if env is None else th.device("cpu")
@@ -533,7 +554,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
             }
             next_obs: Any = {
                 POINTS_KEY: next_points,
-                **{key: arr[batch_inds, env_indices] for key, arr in self.extra_next_obs.items()},
+                **{key: arr[next_inds, env_indices] for key, arr in self.extra_next_obs.items()},
             }
         else:
             obs, next_obs = obs_points, next_points
@@ -545,14 +566,33 @@ class PointCloudReplayBuffer(ReplayBuffer):
         actions = self.to_torch(self.actions[batch_inds, env_indices])
         # Only use dones that are not due to timeouts
         dones = self.to_torch(
-            self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+            self.dones[next_inds, env_indices] * (1 - self.timeouts[next_inds, env_indices])
         ).reshape(-1, 1)
-        rewards = self.to_torch(
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
-        )
+        if rewards is None:
+            rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
+        samples = (obs, actions, next_obs, dones, self.to_torch(rewards))
+        discount = None if discounts is None else self.to_torch(discounts)
         if self.is_dict:
-            return DictReplayBufferSamples(obs, actions, next_obs, dones, rewards)
-        return ReplayBufferSamples(obs, actions, next_obs, dones, rewards)
+            return DictReplayBufferSamples(*samples, discounts=discount)
+        return ReplayBufferSamples(*samples, discounts=discount)
+
+    def _n_step_returns(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each sample: the slot of its last transition (the first episode end within ``n_steps``, or
+        the newest transition), the discounted reward sum up to it, and ``gamma ** steps``, ``(batch, 1)``."""
+        offsets = np.arange(self.n_steps)
+        slots = (batch_inds[:, None] + offsets) % self.buffer_size
+        envs = env_indices[:, None]
+        ends = np.logical_or(self.dones[slots, envs], self.timeouts[slots, envs])
+        ends |= slots == (self.pos - 1) % self.buffer_size  # its successor is not stored yet
+        last = np.where(ends.any(axis=1), ends.argmax(axis=1), self.n_steps - 1)
+        kept = offsets <= last[:, None]
+        rewards = self._normalize_reward(self.rewards[slots, envs], env)
+        powers = (self.gamma**offsets).astype(np.float32)
+        returns = (rewards * powers * kept).sum(axis=1, keepdims=True, dtype=np.float32)
+        discounts = (self.gamma ** (last + 1.0)).astype(np.float32).reshape(-1, 1)
+        return (batch_inds + last) % self.buffer_size, returns, discounts
 
     def _decode(self, cells: np.ndarray, device: th.device) -> th.Tensor:
         """Gather and decode the frames of ``cells`` (shape ``(..., k)``) into float32 ``(..., k, N, C)``."""

@@ -15,6 +15,8 @@ point-cloud and image agents with DrQ (Kostrikov et al., https://arxiv.org/abs/2
 
 from __future__ import annotations
 
+import warnings
+
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
@@ -187,9 +189,19 @@ class DrQ(SAC):
         if self.replay_buffer_class is None and is_point_cloud_space(
             get_points_space(self.observation_space)
         ):
-            # Point clouds: the memory-light buffer (each frame stored once, compact dtypes)
+            # Point clouds: the memory-light buffer (each frame stored once, compact dtypes), which takes
+            # the n-step return itself (SB3 sets it up only for its own buffers, and says so)
             self.replay_buffer_class = PointCloudReplayBuffer
-        super()._setup_model()
+            if self.n_steps > 1:
+                self.replay_buffer_kwargs = {
+                    **self.replay_buffer_kwargs,
+                    "n_steps": self.n_steps,
+                    "gamma": self.gamma,
+                }
+        with warnings.catch_warnings():
+            if self.replay_buffer_class is PointCloudReplayBuffer and "n_steps" in self.replay_buffer_kwargs:
+                warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
+            super()._setup_model()
         if not isinstance(self.policy, DrQPolicy):
             raise TypeError(
                 f"DrQ needs a DrQPolicy (DrQ's gradient routing), got {type(self.policy).__name__}"
