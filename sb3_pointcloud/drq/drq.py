@@ -16,7 +16,6 @@ point-cloud and image agents with DrQ (Kostrikov et al., https://arxiv.org/abs/2
 from __future__ import annotations
 
 import warnings
-
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
