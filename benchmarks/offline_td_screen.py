@@ -66,6 +66,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "encoder-lr-0.1": {"policy_kwargs": {"encoder_lr_scale": 0.1}},
     "orthogonal": {"policy_kwargs": {"weight_init": "orthogonal"}},
     "paper-shift-gamma": {"gamma": 0.95, "augmentations": {"shift": {"c": [0.04, 0.0, 0.04]}}},
+    "n-step-3": {"n_steps": 3},
     "keypoints": {
         "policy_kwargs": {
             "features_extractor_class": "pointnet_keypoints",

@@ -197,6 +197,11 @@ class DrQ(SAC):
                     "n_steps": self.n_steps,
                     "gamma": self.gamma,
                 }
+        if self.n_steps > 1 and (self.policy_kwargs or {}).get("self_predictive_coef", 0) > 0:
+            raise ValueError(
+                "self_predictive_coef predicts the next step's features from one action: it needs n_steps=1 "
+                f"(got n_steps={self.n_steps}, whose next observation is n steps ahead)"
+            )
         with warnings.catch_warnings():
             if self.replay_buffer_class is PointCloudReplayBuffer and "n_steps" in self.replay_buffer_kwargs:
                 warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
@@ -298,6 +303,17 @@ class DrQ(SAC):
         assert isinstance(loss, th.Tensor)
         return loss, features
 
+    def self_prediction_loss(
+        self, features: th.Tensor, actions: th.Tensor, next_obs: PyTorchObs
+    ) -> th.Tensor:
+        """The one-step self-predictive loss (``DrQPolicy(self_predictive_coef=...)``): cosine distance
+        ``2 - 2 cos`` between the predictor's output from the online ``features`` of ``aug(s_t)`` and
+        ``a_t``, and the target encoder's features of a fresh ``aug(s_(t+1))`` (no gradient), batch mean."""
+        with th.no_grad():
+            next_features = self.policy.encode(self.augment_copies(next_obs, 1), target=True)
+        predicted = self.policy.predict_next_features(features, actions)
+        return (2 - 2 * F.cosine_similarity(predicted, next_features, dim=1)).mean()
+
     def actor_features(self, obs: PyTorchObs) -> th.Tensor:
         """Detached features for the actor and temperature losses, from the current encoder."""
         with th.no_grad():
@@ -336,7 +352,7 @@ class DrQ(SAC):
             optimizers += [self.ent_coef_optimizer]
         self._update_learning_rate(optimizers)
 
-        actor_losses, critic_losses, ent_coefs, ent_coef_losses = [], [], [], []
+        actor_losses, critic_losses, ent_coefs, ent_coef_losses, prediction_losses = [], [], [], [], []
         for gradient_step in range(gradient_steps):
             step = self._n_updates + gradient_step
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
@@ -355,6 +371,12 @@ class DrQ(SAC):
             obs_copies = self.augment_copies(data.observations, self.n_estimate_copies)
             critic_loss, critic_features = self.critic_loss(obs_copies, data.actions, target_q)
             critic_losses.append(critic_loss.item())
+            if self.policy.self_predictive_coef > 0:  # the encoder also predicts the next features
+                prediction_loss = self.self_prediction_loss(
+                    critic_features[:batch_size], data.actions, data.next_observations
+                )
+                prediction_losses.append(prediction_loss.item())
+                critic_loss = critic_loss + self.policy.self_predictive_coef * prediction_loss
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
@@ -400,6 +422,8 @@ class DrQ(SAC):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         if ent_coef_losses:
             self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+        if prediction_losses:
+            self.logger.record("train/self_prediction_loss", np.mean(prediction_losses))
 
     def learn(
         self: SelfDrQ,

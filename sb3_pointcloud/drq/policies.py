@@ -17,6 +17,7 @@ from typing import Any
 
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
@@ -84,6 +85,13 @@ class DrQPolicy(PointCloudPolicy):
         target critic copies it (after ``weight_init``). With ``encoder_lr_scale=0`` the encoder stays as
         pre-trained: issue 44's second bound. The file is read once, when the policy is built; a saved agent
         holds the weights itself and loads without it.
+    :param self_predictive_coef: weight of a one-step self-predictive loss on the critic's encoder (SPR,
+        https://arxiv.org/abs/2007.05929, and TACO, https://arxiv.org/abs/2306.13229, in its simplest
+        form; issue 44), added to the critic loss: a predictor MLP ``g`` maps the online features of
+        ``aug(s_t)`` and ``a_t`` to the target encoder's features of ``aug(s_(t+1))``, by cosine distance
+        ``2 - 2 cos(g(f(s_t), a_t), sg f'(s_(t+1)))``. It asks the encoder to keep what predicts the next
+        observation, the state among it. 0 (default): off, no predictor.
+    :param predictor_hidden: the predictor's hidden width (one ReLU layer).
     :param kwargs: the other parameters are those of :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`
         (there is no ``share_features_extractor``: the encoder is always shared, DrQ-style).
     """
@@ -112,7 +120,13 @@ class DrQPolicy(PointCloudPolicy):
         weight_init: str | None = None,
         encoder_lr_scale: float = 1.0,
         encoder_weights: str | None = None,
+        self_predictive_coef: float = 0.0,
+        predictor_hidden: int = 256,
     ):
+        if not self_predictive_coef >= 0:
+            raise ValueError(f"self_predictive_coef must be >= 0, got {self_predictive_coef}")
+        self.self_predictive_coef = float(self_predictive_coef)
+        self.predictor_hidden = int(predictor_hidden)
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
         if not encoder_lr_scale >= 0:
@@ -146,7 +160,12 @@ class DrQPolicy(PointCloudPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.pop("share_features_extractor")  # always shared, DrQ-style
-        data.update(weight_init=self.weight_init, encoder_lr_scale=self.encoder_lr_scale)
+        data.update(
+            weight_init=self.weight_init,
+            encoder_lr_scale=self.encoder_lr_scale,
+            self_predictive_coef=self.self_predictive_coef,
+            predictor_hidden=self.predictor_hidden,
+        )
         return data
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -157,6 +176,14 @@ class DrQPolicy(PointCloudPolicy):
             self.actor.apply(orthogonal_init)
         if self.encoder_weights is not None:
             load_encoder_weights(self.critic.features_extractor, self.encoder_weights)
+        self.latent_predictor: nn.Module | None = None
+        if self.self_predictive_coef > 0:  # trained with the Q heads, by the critic optimizer
+            features_dim = self.critic.features_extractor.features_dim
+            self.latent_predictor = nn.Sequential(
+                nn.Linear(features_dim + get_action_dim(self.action_space), self.predictor_hidden),
+                nn.ReLU(),
+                nn.Linear(self.predictor_hidden, features_dim),
+            ).to(self.device)
         self.actor.optimizer = self.optimizer_class(
             self.actor_head_parameters(),
             lr=lr_schedule(1),  # type: ignore[call-arg]
@@ -165,11 +192,12 @@ class DrQPolicy(PointCloudPolicy):
         # The critic loss trains the Q heads *and* the encoder; with encoder_lr_scale != 1 the encoder is a
         # parameter group of its own, whose LR_SCALE DrQ.train keeps through the learning-rate schedule (one
         # group otherwise, so that models saved before the option load as they were)
-        critic_parameters: Any = self.critic.parameters()
+        predictor = [] if self.latent_predictor is None else list(self.latent_predictor.parameters())
+        critic_parameters: Any = [*self.critic.parameters(), *predictor]
         if self.encoder_lr_scale != 1.0:
             encoder = list(self.critic.features_extractor.parameters())
             critic_parameters = [
-                {"params": self.q_head_parameters(self.critic), LR_SCALE: 1.0},
+                {"params": self.q_head_parameters(self.critic) + predictor, LR_SCALE: 1.0},
                 {"params": encoder, LR_SCALE: self.encoder_lr_scale},
             ]
         self.critic.optimizer = self.optimizer_class(
@@ -210,6 +238,11 @@ class DrQPolicy(PointCloudPolicy):
         """Features of ``obs`` from the online (default) or target encoder (with SB3's preprocessing)."""
         critic = self.critic_target if target else self.critic
         return critic.extract_features(obs, critic.features_extractor)
+
+    def predict_next_features(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """The latent predictor's guess of the target encoder's features of the next observation."""
+        assert self.latent_predictor is not None, "self_predictive_coef is 0: the policy has no predictor"
+        return self.latent_predictor(th.cat([features, actions], dim=1))
 
     def q_values(
         self, features: th.Tensor, actions: th.Tensor, target: bool = False
