@@ -267,6 +267,30 @@ def test_dmc_crop_drops_reacher_walls_and_keeps_the_arm_and_target():
         dmc_processor("reacher", "easy", crop=((1, 1, 1), (0, 0, 0)))
 
 
+def test_dmc_ground_points_sets_or_removes_the_ground_sample():
+    """``ground_points`` replaces the paper's third: 0 keeps only agent points (the observation shrinks by
+    the ground's share), a number gives exactly that many floor points; the agent sample is unchanged."""
+    agent = PLANET_TASKS[("ball_in_cup", "catch")][1]
+    env = cached_env(dmc_env_id("ball_in_cup", "catch"), "pointcloud")
+    env.reset(seed=0)
+    frames = env.unwrapped.render_camera_frames()
+    for ground_points in (0, 10, None):
+        cloud = dmc_processor("ball_in_cup", "catch", "world", ground_points=ground_points)(
+            frames, np.random.default_rng(0)
+        )
+        expected = agent // 3 if ground_points is None else ground_points
+        is_ground = cloud.groups == cloud.group_names.index("ground")
+        assert is_ground.sum() == expected and (~is_ground).sum() == agent
+        assert cloud.points.shape[0] == agent + expected
+    no_ground = make_dmc("ball_in_cup", "catch", frame_stack=2, ground_points=0)
+    assert no_ground.observation_space.shape == (2 * agent, 8)
+    no_ground.close()
+    with pytest.raises(ValueError, match="ground_points must be"):
+        dmc_processor("ball_in_cup", "catch", ground_points=-1)
+    with pytest.raises(ValueError, match="ground_points only applies"):
+        make_dmc("ball_in_cup", "catch", obs_mode="state", ground_points=0)
+
+
 def test_agent_geom_shares_find_reacher_walls_and_the_crop_removes_them(capsys):
     env_id = dmc_env_id("reacher", "easy")
     paper = agent_geom_shares(env_id, frames=3)

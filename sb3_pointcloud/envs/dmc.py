@@ -206,16 +206,20 @@ def dmc_processor(
     frame: str = "camera_xy",
     num_points: int | None = None,
     crop: tuple[Sequence[float], Sequence[float]] | None = None,
+    ground_points: int | None = None,
 ) -> PointCloudProcessor:
     """The paper's DMC post-processing: clip at 10 m, ground split at ``min z + 0.008``, sample
-    ``num_points`` agent points (``None``: the paper's target for the task) and a third of that on the
-    ground, in coordinate ``frame`` (``"camera_xy"`` or ``"world"``). ``crop = (low, high)``: keep only the
-    points inside that world box, before the ground split (the paper's coordinate clipping; not in its DMC
-    settings, so off by default)."""
+    ``num_points`` agent points (``None``: the paper's target for the task) and ``ground_points`` on the
+    ground (``None``: a third of the agent's, the paper's; ``0``: no ground point), in coordinate ``frame``
+    (``"camera_xy"`` or ``"world"``). ``crop = (low, high)``: keep only the points inside that world box,
+    before the ground split (the paper's coordinate clipping; not in its DMC settings, so off by default)."""
     agent = task_defaults(domain, task)[1] if num_points is None else num_points
+    ground = agent // 3 if ground_points is None else ground_points
+    if not isinstance(ground, int) or ground < 0:
+        raise ValueError(f"ground_points must be None or an int >= 0, got {ground_points!r}")
     clips = [] if crop is None else [BoxCrop(*crop)]
     return PointCloudProcessor(
-        GroupSampler({"agent": agent, "ground": agent // 3}),
+        GroupSampler({"agent": agent, "ground": ground}),
         steps=[DistanceClip(DISTANCE_CLIP), *clips, GroundSplit(GROUND_TOLERANCE)],
         frame=frame,
     )
@@ -231,6 +235,7 @@ def make_dmc(
     include_state: bool = False,
     crop: tuple[Sequence[float], Sequence[float]] | None = None,
     stack_origin: str = "each",
+    ground_points: int | None = None,
     **kwargs: Any,
 ) -> gym.Env:
     """A PlaNet DMC task in any observation mode (the entry point of ``sb3_pointcloud/dmc-*-v0``).
@@ -251,14 +256,21 @@ def make_dmc(
         code; cheetah's and walker's cameras follow the body, so this removes most of its motion between the
         frames) or all in the ``"newest"`` frame's origin, which keeps it (issue 45). cartpole's and
         ball_in_cup's fixed cameras give the same clouds either way.
+    :param ground_points: ``pointcloud`` mode: ground points per cloud (``None``: a third of the agent's, the
+        paper's; ``0``: none). Static ground points win a large share of PointNet's max-pool without
+        carrying any state (issue 44's diagnostics); this trades them for nothing or fewer.
     :param kwargs: passed to :class:`DMCEnv`.
     """
     check_obs_mode(obs_mode)
     check_num_points(num_points, obs_mode)
     if crop is not None and obs_mode != "pointcloud":
         raise ValueError(f"crop only applies to obs_mode='pointcloud', got obs_mode={obs_mode!r}")
+    if ground_points is not None and obs_mode != "pointcloud":
+        raise ValueError(f"ground_points only applies to obs_mode='pointcloud', got obs_mode={obs_mode!r}")
     env = DMCEnv(domain, task, obs_mode="state" if obs_mode == "pointcloud" else obs_mode, **kwargs)
-    processor = dmc_processor(domain, task, frame, num_points, crop) if obs_mode == "pointcloud" else None
+    processor = None
+    if obs_mode == "pointcloud":
+        processor = dmc_processor(domain, task, frame, num_points, crop, ground_points)
     return wrap_observation(env, obs_mode, processor, frame_stack, include_state, stack_origin)
 
 
