@@ -24,6 +24,11 @@ The held-out set is the last sixth of the episodes (whole episodes, so no frame 
 ``DrQ(..., policy_kwargs=dict(encoder_weights=FILE, encoder_lr_scale=0.0))`` loads, frozen: issue 44's
 second bound, an agent whose encoder carries the state by construction.
 
+``--state-policy RUN`` (a finished ``DrQ state 3 frames`` run of the task) trains the probe on episodes of
+that agent's stochastic policy (a ``--random-share`` of them random) instead of the random policy's: a
+random policy rarely reaches the states a solving agent lives in (cartpole's swung-up, spinning pole), so an
+encoder probed and saved on them reads those states poorly.
+
 ``--model RUN`` (a run folder or its ``model.zip``) asks the same of a *trained* agent instead: a ridge
 regression (linear, fitted on the training clouds) from its critic encoder's frozen features to the state,
 beside the same encoder class freshly initialised (seed 0). A trained encoder that carries less of the state
@@ -50,7 +55,7 @@ from gymnasium import spaces
 
 from sb3_pointcloud.common.augmentations import RandomShift3D
 from sb3_pointcloud.common.extractors import get_extractor_class
-from sb3_pointcloud.envs.dmc import make_dmc
+from sb3_pointcloud.envs.dmc import make_dmc, task_defaults
 from sb3_pointcloud.experiments.configs import (
     DMC_FEATURES_DIM,
     PLANET100K_CPU_OVERRIDES,
@@ -118,6 +123,33 @@ def state_dataset(
     if test_start == 0:
         raise ValueError(f"{samples} samples are one episode of {domain}-{task}: the probe holds one out")
     return th.as_tensor(np.array(clouds)), th.as_tensor(np.array(states)), groups, test_start, space
+
+
+def state_policy_dataset(
+    task: str, run: Path, samples: int, random_share: float
+) -> tuple[th.Tensor, th.Tensor, list[tuple[str, slice]], int, spaces.Space]:
+    """As :func:`state_dataset` (``samples`` rounded up to whole episodes), from episodes of a DrQ-state
+    run's policy (``random_share`` of them random, the first ones), collected as the offline TD screen
+    collects its data; every sixth episode is held out, so that both kinds are."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from offline_td_screen import collect
+
+    from sb3_pointcloud.drq import DrQ
+
+    model = run if run.suffix == ".zip" else run / "model.zip"
+    if not model.exists():
+        raise FileNotFoundError(f"no DrQ-state model at {model}: pass a finished 'DrQ state' run folder")
+    domain, name = task.split("-", 1)
+    episode_steps = 1000 // task_defaults(domain, name)[0]
+    episodes = max(6, -(-samples // episode_steps))
+    data, groups, space, _ = collect(task, [DrQ.load(model, device="cpu")], episodes, random_share)
+    episode = data["episode"]
+    test = episode % 6 == 5
+    order = np.concatenate([np.flatnonzero(~test), np.flatnonzero(test)])
+    clouds, states = th.as_tensor(data["points"][order]), th.as_tensor(data["raw"][order])
+    return clouds, states, groups, int((~test).sum()), space
 
 
 def standardised(states: th.Tensor, test_start: int) -> th.Tensor:
@@ -239,9 +271,24 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--save-encoder", metavar="FILE", help="save the probe-trained encoder's state_dict (one encoder)"
     )
+    parser.add_argument(
+        "--state-policy",
+        metavar="RUN",
+        help="a DrQ-state run folder (its model.zip; the planet-100k 'DrQ state 3 frames' agent): its "
+        "stochastic policy acts in the episodes beyond --random-share, so the clouds cover the states a "
+        "solving agent visits (e.g. cartpole's swung-up pole, which random actions rarely reach)",
+    )
+    parser.add_argument(
+        "--random-share",
+        type=float,
+        default=0.25,
+        help="with --state-policy: the random episodes' share",
+    )
     args = parser.parse_args(argv)
     if args.save_encoder and (args.model or "," in args.encoders):
         parser.error("--save-encoder saves one probe-trained encoder: pass one --encoders and no --model")
+    if args.state_policy and args.model:
+        parser.error("--state-policy chooses the probe's training episodes; --model probes an agent's own")
     th.set_num_threads(args.threads)
     widths = None if args.shift is None else [float(v) for v in args.shift.split(",")]
     shift: float | list[float] | None = widths[0] if widths is not None and len(widths) == 1 else widths
@@ -254,9 +301,15 @@ def main(argv: list[str] | None = None) -> None:
         if not args.random_data:  # the states the agent visits (its replay holds clouds, not states)
             data = "the agent's own (stochastic policy)"
             act = lambda points: model.predict(points, deterministic=False)[0]  # noqa: E731
-    clouds, states, groups, test_start, space = state_dataset(
-        domain, task, args.samples, act=act, env_kwargs=env_kwargs
-    )
+    if args.state_policy:
+        clouds, states, groups, test_start, space = state_policy_dataset(
+            args.task, Path(args.state_policy), args.samples, args.random_share
+        )
+        data = f"state-policy ({args.random_share:g} random)"
+    else:
+        clouds, states, groups, test_start, space = state_dataset(
+            domain, task, args.samples, act=act, env_kwargs=env_kwargs
+        )
     if model is not None and model.observation_space.shape != space.shape:
         raise ValueError(
             f"{args.model} was trained on clouds {model.observation_space.shape}, the probe's env gives "
@@ -265,7 +318,7 @@ def main(argv: list[str] | None = None) -> None:
     what = "linear, frozen features" if args.model else f"{args.steps} steps at lr {args.lr:g}"
     what += "" if shift is None or args.model else f", trained on clouds shifted by c={args.shift}"
     print(
-        f"{args.task}: {args.samples} {data} stacked clouds {tuple(clouds.shape[1:])} "
+        f"{args.task}: {len(clouds)} {data} stacked clouds {tuple(clouds.shape[1:])} "
         f"({time.perf_counter() - start:.0f} s), {len(clouds) - test_start} held out; "
         f"{what}; held-out R^2 per state dimension:",
         flush=True,

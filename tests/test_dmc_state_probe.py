@@ -105,3 +105,26 @@ def test_the_agent_drives_the_probe_episodes():
 
     clouds, *_ = dmc_state_probe.state_dataset("cartpole", "swingup", 130, act=act)
     assert len(actions) == 130 and actions[0] == tuple(clouds.shape[1:])  # one per cloud, on its points
+
+
+def test_the_state_policy_drives_the_probe_episodes_and_both_kinds_are_held_out(tmp_path, capsys):
+    """``--state-policy``: a DrQ-state agent acts in the episodes after the random share (the states a
+    solving agent visits); every sixth whole episode is held out."""
+    from sb3_pointcloud.drq import DrQ
+    from sb3_pointcloud.envs.dmc import make_dmc
+
+    model = DrQ(
+        "MlpPolicy", make_dmc("cartpole", "swingup", obs_mode="state"), learning_starts=4, buffer_size=50
+    )
+    model.learn(6)
+    model.save(tmp_path / "model.zip")
+    # cartpole: 125 agent steps an episode; 700 samples -> 6 whole episodes, 3 of them random
+    clouds, states, _, test_start, space = dmc_state_probe.state_policy_dataset(
+        "cartpole-swingup", tmp_path, 700, 0.5
+    )
+    assert clouds.shape == (750, *space.shape) and states.shape == (750, 5) and test_start == 625
+    with pytest.raises(FileNotFoundError, match="no DrQ-state model"):
+        dmc_state_probe.state_policy_dataset("cartpole-swingup", tmp_path / "missing", 700, 0.5)
+    with pytest.raises(SystemExit):
+        dmc_state_probe.main(["--state-policy", str(tmp_path), "--model", str(tmp_path)])
+    assert "--state-policy chooses the probe's training episodes" in capsys.readouterr().err
