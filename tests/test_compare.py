@@ -11,12 +11,16 @@ import pytest
 from sb3_pointcloud.experiments.compare import Row, differing_overrides, load_row, main, parse_assignment
 
 
-def write_run(folder, seed, distance, label="DrQ PointNet", timesteps=100, overrides=None, wall_s=60.0):
+def write_run(
+    folder, seed, distance, label="DrQ PointNet", timesteps=100, overrides=None, wall_s=60.0, env_kwargs=None
+):
     run = folder / "drq-pointnet" / f"seed_{seed}"
     run.mkdir(parents=True)
     done = dict(label=label, seed=seed, timesteps=timesteps, wall_s=wall_s, eval_distance=distance)
     (run / "done.json").write_text(json.dumps(done))
-    config = dict(agent=dict(label=label, overrides=overrides or {"batch_size": 32}))
+    config = dict(
+        agent=dict(label=label, overrides=overrides or {"batch_size": 32}, env_kwargs=env_kwargs or {})
+    )
     (run / "config.json").write_text(json.dumps(config))
 
 
@@ -119,3 +123,10 @@ def test_parse_assignment_splits_at_the_last_equals_sign():
     assert parse_assignment("lr=3e-3=runs/x") == ("lr=3e-3", "runs/x")
     with pytest.raises(ValueError):
         parse_assignment("=runs/x")
+
+
+def test_env_kwargs_that_differ_are_overrides_too(tmp_path):
+    write_run(tmp_path / "base", 0, 1.0, env_kwargs={"frame_stack": 3})
+    write_run(tmp_path / "no_ground", 0, 2.0, env_kwargs={"frame_stack": 3, "ground_points": 0})
+    rows = [load_row("as built", tmp_path / "base"), load_row("no ground", tmp_path / "no_ground")]
+    assert differing_overrides(rows) == ["-", "env_kwargs.ground_points=0"]

@@ -80,7 +80,10 @@ def load_row(name: str, folder: str | Path) -> Row:
         results.append({**_read_json(path), "path": str(path.parent)})
         config = path.with_name("config.json")
         agent = _read_json(config).get("agent", {}) if config.exists() else {}
-        overrides.append(agent.get("overrides", {}))
+        # the env kwargs (e.g. --env-kwargs) count as overrides too: ``env_kwargs.<key>``
+        agent_overrides = agent.get("overrides", {})
+        env_kwargs = {**agent_overrides.get("env_kwargs", {}), **agent.get("env_kwargs", {})}
+        overrides.append({**agent_overrides, "env_kwargs": env_kwargs})
     kinds = {(r.get("label"), r.get("timesteps")) for r in results}
     if len(kinds) > 1:
         listed = "; ".join(f"{label} at {steps} steps" for label, steps in sorted(kinds, key=str))
