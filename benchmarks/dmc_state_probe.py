@@ -55,7 +55,7 @@ from gymnasium import spaces
 
 from sb3_pointcloud.common.augmentations import RandomShift3D
 from sb3_pointcloud.common.extractors import get_extractor_class
-from sb3_pointcloud.envs.dmc import make_dmc, task_defaults
+from sb3_pointcloud.envs.dmc import EPISODE_SIM_STEPS, make_dmc, task_defaults
 from sb3_pointcloud.experiments.configs import (
     DMC_FEATURES_DIM,
     PLANET100K_CPU_OVERRIDES,
@@ -142,7 +142,7 @@ def state_policy_dataset(
     if not model.exists():
         raise FileNotFoundError(f"no DrQ-state model at {model}: pass a finished 'DrQ state' run folder")
     domain, name = task.split("-", 1)
-    episode_steps = 1000 // task_defaults(domain, name)[0]
+    episode_steps = -(-EPISODE_SIM_STEPS // task_defaults(domain, name)[0])  # as DMCEnv.max_episode_steps
     episodes = max(6, -(-samples // episode_steps))
     data, groups, space, _ = collect(task, [DrQ.load(model, device="cpu")], episodes, random_share)
     episode = data["episode"]
