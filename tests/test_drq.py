@@ -116,9 +116,9 @@ def test_gradient_routing():
     assert not any(v for n, v in grads(policy.actor).items() if not n.startswith("features_extractor."))
 
     policy.zero_grad(set_to_none=True)
-    features = model.actor_features(obs_copies[:8])
-    assert not features.requires_grad
-    actor_loss, log_prob = model.actor_loss(features, ent_coef)
+    features, policy_features = model.actor_features(obs_copies[:8])
+    assert not features.requires_grad and policy_features is features
+    actor_loss, log_prob = model.actor_loss(features, ent_coef, policy_features)
     actor_loss.backward()
     assert not any(grads(policy.encoder).values())
     assert all(grads(policy.actor)[n] for n in grads(policy.actor) if not n.startswith("features_extractor."))
@@ -242,9 +242,9 @@ def test_actor_step_re_encodes_after_the_critic_step(monkeypatch):
     seen = {}
     original = model.actor_loss
 
-    def spy(features, ent_coef):
+    def spy(features, ent_coef, policy_features):
         seen["features"], seen["encoder"] = features, copy.deepcopy(model.policy.encoder.state_dict())
-        return original(features, ent_coef)
+        return original(features, ent_coef, policy_features)
 
     monkeypatch.setattr(model, "actor_loss", spy)
     np_state = np.random.get_state()
@@ -273,9 +273,9 @@ def test_actor_on_critic_features_uses_the_pre_update_features(monkeypatch):
         seen["critic"] = features.detach().clone()
         return loss, features
 
-    def actor_spy(features, ent_coef):
+    def actor_spy(features, ent_coef, policy_features):
         seen["actor"] = features
-        return original_actor_loss(features, ent_coef)
+        return original_actor_loss(features, ent_coef, policy_features)
 
     monkeypatch.setattr(model, "critic_loss", critic_spy)
     monkeypatch.setattr(model, "actor_loss", actor_spy)

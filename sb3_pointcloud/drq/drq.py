@@ -202,6 +202,11 @@ class DrQ(SAC):
                 "self_predictive_coef predicts the next step's features from one action: it needs n_steps=1 "
                 f"(got n_steps={self.n_steps}, whose next observation is n steps ahead)"
             )
+        if self.actor_on_critic_features and (self.policy_kwargs or {}).get("actor_encoder_head", False):
+            raise ValueError(
+                "actor_on_critic_features reuses the critic's features for the actor; with "
+                "actor_encoder_head=True the actor reads its own head: use actor_on_critic_features=False"
+            )
         with warnings.catch_warnings():
             if self.replay_buffer_class is PointCloudReplayBuffer and "n_steps" in self.replay_buffer_kwargs:
                 warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
@@ -250,7 +255,7 @@ class DrQ(SAC):
         with th.no_grad():
             # a' ~ pi(. | f(s')): the actor reads the online encoder, as in DrQ
             next_actions, next_log_prob = self.actor.action_log_prob_from_features(
-                self.policy.encode(next_obs)
+                self.policy.encode_for_actor(next_obs)[1]
             )
             target_features = self.policy.encode(next_obs, target=True)
             next_q = th.cat(self.policy.q_values(target_features, next_actions, target=True), dim=1)
@@ -314,15 +319,19 @@ class DrQ(SAC):
         predicted = self.policy.predict_next_features(features, actions)
         return (2 - 2 * F.cosine_similarity(predicted, next_features, dim=1)).mean()
 
-    def actor_features(self, obs: PyTorchObs) -> th.Tensor:
-        """Detached features for the actor and temperature losses, from the current encoder."""
-        with th.no_grad():
-            return self.policy.encode(obs)
+    def actor_features(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """The critic's features (detached) and the actor's of ``obs`` for the actor and temperature losses,
+        from the current encoder: one tensor twice, unless the actor has its own encoder head."""
+        return self.policy.encode_for_actor(obs)
 
-    def actor_loss(self, features: th.Tensor, ent_coef: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """SAC's actor loss on detached features (the encoder is trained by the critic only)."""
+    def actor_loss(
+        self, features: th.Tensor, ent_coef: th.Tensor, policy_features: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """SAC's actor loss: Q of the critic's detached ``features`` (the encoder is trained by the critic
+        only), the policy on ``policy_features`` (default: the same features, detached)."""
         features = features.detach()
-        actions_pi, log_prob = self.actor.action_log_prob_from_features(features)
+        policy_features = features if policy_features is None else policy_features
+        actions_pi, log_prob = self.actor.action_log_prob_from_features(policy_features)
         log_prob = log_prob.reshape(-1, 1)
         q_pi = th.cat(self.policy.q_values(features, actions_pi), dim=1)
         return (ent_coef * log_prob - q_pi.min(dim=1, keepdim=True).values).mean(), log_prob
@@ -385,10 +394,10 @@ class DrQ(SAC):
             # by the encoder just updated, detached (or the critic step's features of it)
             if step % self.actor_update_interval == 0:
                 if self.actor_on_critic_features:
-                    features = critic_features[:batch_size].detach()
+                    features = policy_features = critic_features[:batch_size].detach()
                 else:
-                    features = self.actor_features(first_rows(obs_copies, batch_size))
-                actor_loss, log_prob = self.actor_loss(features, ent_coef)
+                    features, policy_features = self.actor_features(first_rows(obs_copies, batch_size))
+                actor_loss, log_prob = self.actor_loss(features, ent_coef, policy_features)
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()

@@ -12,19 +12,22 @@ In SB3, by contrast, a shared extractor is trained by the actor loss only.
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.preprocessing import get_action_dim, preprocess_obs
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_pointcloud.common.checks import check_finite_observation
 from sb3_pointcloud.common.extractors import PointCloudDictExtractor
 from sb3_pointcloud.common.policies import LOG_STD_BOUNDS, PointCloudActor, PointCloudPolicy
 from sb3_pointcloud.common.precision import AUTO_PRECISION
+from sb3_pointcloud.common.temporal import LateFusionPointNetExtractor
 from sb3_pointcloud.common.torch_layers import DrQCNNExtractor
 
 #: DrQ's actor and critic MLPs: 2 hidden layers of 1024 units.
@@ -64,6 +67,62 @@ def load_encoder_weights(encoder: nn.Module, file: str) -> None:
         ) from error
 
 
+def output_head(encoder: nn.Module) -> nn.Module:
+    """The last layer block of ``encoder`` (its Linear + LayerNorm), whose output is the first columns of
+    the encoder's features: ``head`` (PointNet, sparse conv, point patches, the DrQ CNN), late fusion's
+    ``fusion``, the Dict extractor's visual head (its proprioceptive columns follow)."""
+    if isinstance(encoder, PointCloudDictExtractor):
+        return output_head(encoder.visual)
+    if isinstance(encoder, LateFusionPointNetExtractor):
+        return encoder.fusion
+    head = getattr(encoder, "head", None)
+    if not isinstance(head, nn.Module):
+        raise ValueError(
+            f"actor_encoder_head needs an encoder that ends in one output head (PointNet, sparse conv, point "
+            f"patches, late fusion, the DrQ CNN, or a Dict extractor of these), got {type(encoder).__name__}"
+        )
+    return head
+
+
+class ActorEncoderHead(BaseFeaturesExtractor):
+    """The actor's view of the shared encoder with an output head of its own, as DrQ's actor has
+    (``DrQPolicy(actor_encoder_head=True)``): the shared encoder's trunk, the input of its
+    :func:`output_head`, without gradient, then the actor's own copy of that head (fresh weights), trained
+    by the actor loss. The critic's features and the actor's come from one pass of the encoder.
+
+    Paper (DrQ): https://arxiv.org/abs/2004.13649
+
+    :param encoder: the shared encoder (the critic's; trained by the critic loss only).
+    """
+
+    def __init__(self, encoder: BaseFeaturesExtractor):
+        super().__init__(encoder._observation_space, encoder.features_dim)
+        self.encoder = encoder
+        self.shared_head = output_head(encoder)
+        self.head = copy.deepcopy(self.shared_head)
+        for module in self.head.modules():  # the same architecture, its own init
+            if module is not self.head and hasattr(module, "reset_parameters"):
+                module.reset_parameters()  # type: ignore[operator]
+
+    def features(self, observations: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """``(critic's features, no gradient; actor's features)`` of preprocessed ``observations``."""
+        trunks: list[th.Tensor] = []
+        hook = self.shared_head.register_forward_hook(lambda _m, inputs, _out: trunks.append(inputs[0]))
+        try:
+            with th.no_grad():
+                critic_features = self.encoder(observations)
+        finally:
+            hook.remove()
+        if len(trunks) != 1:
+            raise RuntimeError(f"the encoder's output head ran {len(trunks)} times in one pass, not once")
+        own = self.head(trunks[0].float())
+        # the Dict extractor's proprioceptive columns follow the visual head's
+        return critic_features, th.cat([own, critic_features[:, own.shape[1] :]], dim=1)
+
+    def forward(self, observations: PyTorchObs) -> th.Tensor:
+        return self.features(observations)[1]
+
+
 class DrQPolicy(PointCloudPolicy):
     """Actor-critic policy with DrQ's gradient routing (see the module docstring).
 
@@ -92,6 +151,10 @@ class DrQPolicy(PointCloudPolicy):
         ``2 - 2 cos(g(f(s_t), a_t), sg f'(s_(t+1)))``. It asks the encoder to keep what predicts the next
         observation, the state among it. 0 (default): off, no predictor.
     :param predictor_hidden: the predictor's hidden width (one ReLU layer).
+    :param actor_encoder_head: give the actor an output head of its own (:class:`ActorEncoderHead`), as
+        DrQ's actor has: its own Linear + LayerNorm on the shared encoder's detached trunk, trained by the
+        actor loss, so that the actor no longer reads the critic's features (issue 44; default ``False``:
+        the paper's shared features).
     :param kwargs: the other parameters are those of :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`
         (there is no ``share_features_extractor``: the encoder is always shared, DrQ-style).
     """
@@ -122,6 +185,7 @@ class DrQPolicy(PointCloudPolicy):
         encoder_weights: str | None = None,
         self_predictive_coef: float = 0.0,
         predictor_hidden: int = 256,
+        actor_encoder_head: bool = False,
     ):
         if not self_predictive_coef >= 0:
             raise ValueError(f"self_predictive_coef must be >= 0, got {self_predictive_coef}")
@@ -132,6 +196,7 @@ class DrQPolicy(PointCloudPolicy):
         if not encoder_lr_scale >= 0:
             raise ValueError(f"encoder_lr_scale must be >= 0, got {encoder_lr_scale}")
         self.weight_init = weight_init
+        self.actor_encoder_head = bool(actor_encoder_head)
         self.encoder_lr_scale = float(encoder_lr_scale)
         self.encoder_weights = encoder_weights
         super().__init__(
@@ -165,12 +230,16 @@ class DrQPolicy(PointCloudPolicy):
             encoder_lr_scale=self.encoder_lr_scale,
             self_predictive_coef=self.self_predictive_coef,
             predictor_hidden=self.predictor_hidden,
+            actor_encoder_head=self.actor_encoder_head,
         )
         return data
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.critic = self.make_critic(features_extractor=None)
-        self.actor = self.make_actor(features_extractor=self.critic.features_extractor)
+        shared = self.critic.features_extractor
+        self.actor = self.make_actor(
+            features_extractor=ActorEncoderHead(shared) if self.actor_encoder_head else shared
+        )
         if self.weight_init == "orthogonal":  # before the target copies the critic
             self.critic.apply(orthogonal_init)
             self.actor.apply(orthogonal_init)
@@ -214,12 +283,16 @@ class DrQPolicy(PointCloudPolicy):
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> PointCloudActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        actor = PointCloudActor(**actor_kwargs, log_std_bounds=self.log_std_bounds, detach_features=True)
+        # ActorEncoderHead detaches the shared trunk itself; its own head is trained by the actor loss
+        detach = not isinstance(features_extractor, ActorEncoderHead)
+        actor = PointCloudActor(**actor_kwargs, log_std_bounds=self.log_std_bounds, detach_features=detach)
         return actor.to(self.device)
 
     def actor_head_parameters(self) -> list[nn.Parameter]:
-        """Actor parameters outside the (shared) encoder: what the actor loss trains."""
-        return [p for name, p in self.actor.named_parameters() if not name.startswith("features_extractor.")]
+        """Actor parameters outside the (shared) encoder: what the actor loss trains (its own encoder head
+        among them with ``actor_encoder_head``)."""
+        shared = {id(p) for p in self.critic.features_extractor.parameters()}
+        return [p for p in self.actor.parameters() if id(p) not in shared]
 
     @staticmethod
     def q_head_parameters(critic: nn.Module) -> list[nn.Parameter]:
@@ -238,6 +311,18 @@ class DrQPolicy(PointCloudPolicy):
         """Features of ``obs`` from the online (default) or target encoder (with SB3's preprocessing)."""
         critic = self.critic_target if target else self.critic
         return critic.extract_features(obs, critic.features_extractor)
+
+    def encode_for_actor(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """``(critic's features, actor's features)`` of ``obs`` from one pass of the online encoder, which
+        gets no gradient: the same tensor twice, or with ``actor_encoder_head`` the actor's own head's
+        output (with gradient into that head)."""
+        extractor = self.actor.features_extractor
+        if not isinstance(extractor, ActorEncoderHead):
+            with th.no_grad():
+                features = self.encode(obs)
+            return features, features
+        check_finite_observation(obs, "the policy (DrQ's actor)")
+        return extractor.features(preprocess_obs(obs, self.observation_space, self.normalize_images))
 
     def predict_next_features(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """The latent predictor's guess of the target encoder's features of the next observation."""
