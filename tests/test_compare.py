@@ -130,3 +130,22 @@ def test_env_kwargs_that_differ_are_overrides_too(tmp_path):
     write_run(tmp_path / "no_ground", 0, 2.0, env_kwargs={"frame_stack": 3, "ground_points": 0})
     rows = [load_row("as built", tmp_path / "base"), load_row("no ground", tmp_path / "no_ground")]
     assert differing_overrides(rows) == ["-", "env_kwargs.ground_points=0"]
+
+
+def test_mean_of_the_last_evaluations(tmp_path, capsys):
+    folder = tmp_path / "runs"
+    for seed, returns in enumerate([[0.0, 100.0, 300.0, 200.0], [50.0, 0.0, 0.0, 400.0]]):
+        write_run(folder, seed, 1.0)
+        # 4 evaluations of 2 episodes each; the last 2 evaluations' means: (300+200)/2 and (0+400)/2
+        results = np.array([[r, r] for r in returns])
+        np.savez(folder / "drq-pointnet" / f"seed_{seed}" / "evaluations.npz", results=results)
+    row = load_row("runs", folder)
+    assert row.values("eval_return_last_2") == [250.0, 200.0]
+    assert row.values("eval_return_last_1") == [200.0, 400.0]
+    with pytest.raises(ValueError, match="holds 4 evaluations"):
+        row.values("eval_return_last_5")
+    main(["a=" + str(folder), "--metric", "eval_return_last_2"])
+    assert "225.00 ± 25.00" in capsys.readouterr().out
+    (folder / "drq-pointnet" / "seed_1" / "evaluations.npz").unlink()
+    with pytest.raises(FileNotFoundError, match=r"evaluations\.npz"):
+        row.values("eval_return_last_2")

@@ -10,12 +10,17 @@ row never mixes two agents silently. The rows are the variants of an ablation: t
 (and with ``--table`` writes) a Markdown table of ``metric`` per row (mean ± std over seeds, each seed, the
 overrides that differ from the first row, the wall time per run) and draws ``--out``: one bar per row (mean,
 std as error bar, each seed as a dot) and each ``--reference`` as a dashed line.
+
+Besides the keys of ``done.json``, ``--metric eval_return_last_K`` is the mean return of a run's last ``K``
+evaluations (its ``evaluations.npz``): steadier than the final one where a policy's evaluations swing by a
+whole success between two of them (ball_in_cup's catches).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +44,9 @@ class Row:
     mixed_overrides: bool = False
 
     def values(self, metric: str) -> list[float]:
+        last = re.fullmatch(r"eval_return_last_(\d+)", metric)
+        if last:
+            return [last_evaluations_mean(Path(r["path"]), int(last.group(1))) for r in self.results]
         missing = [r["path"] for r in self.results if metric not in r]
         if missing:
             raise ValueError(
@@ -48,7 +56,21 @@ class Row:
 
 
 def _metrics(results: Sequence[dict[str, Any]]) -> str:
-    return ", ".join(sorted(k for k in results[0] if isinstance(results[0][k], (int, float)) and k != "seed"))
+    keys = sorted(k for k in results[0] if isinstance(results[0][k], (int, float)) and k != "seed")
+    return ", ".join([*keys, "eval_return_last_K"])
+
+
+def last_evaluations_mean(run: Path, k: int) -> float:
+    """The mean return of the last ``k`` evaluations of a run (each the mean over its episodes)."""
+    path = run / "evaluations.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"eval_return_last_{k}: no {path} (the run's evaluations)")
+    returns = np.load(path)["results"]
+    if k < 1 or len(returns) < k:
+        raise ValueError(
+            f"eval_return_last_{k}: {path} holds {len(returns)} evaluations, need k in 1..{len(returns)}"
+        )
+    return float(returns[-k:].mean())
 
 
 def parse_assignment(text: str) -> tuple[str, str]:
@@ -186,7 +208,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("rows", nargs="+", metavar="NAME=FOLDER", help="a variant and its run folder")
-    parser.add_argument("--metric", default="eval_return", help="a key of done.json (default: eval_return)")
+    parser.add_argument(
+        "--metric",
+        default="eval_return",
+        help="a key of done.json, or eval_return_last_K (default: eval_return)",
+    )
     parser.add_argument(
         "--reference",
         action="append",
