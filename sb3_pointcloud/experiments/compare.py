@@ -198,7 +198,7 @@ def plot(
     largest = max(max(values) for values in per_row)
     ax.set_xlim(0, 1.15 * max([largest, *(value for _, value in references)]))  # room for the labels
     if references:
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never on them
     ax.set_title(title or metric)
     return save_figure(fig, output, dpi=120)
 
