@@ -144,7 +144,7 @@ def test_mean_of_the_last_evaluations(tmp_path, capsys):
     assert row.values("eval_return_last_1") == [200.0, 400.0]
     with pytest.raises(ValueError, match="holds 4 evaluations"):
         row.values("eval_return_last_5")
-    main(["a=" + str(folder), "--metric", "eval_return_last_2"])
+    main(["a=" + str(folder), "--metric", "eval_return_last_2", "--out", str(tmp_path / "last.png")])
     assert "225.00 ± 25.00" in capsys.readouterr().out
     (folder / "drq-pointnet" / "seed_1" / "evaluations.npz").unlink()
     with pytest.raises(FileNotFoundError, match=r"evaluations\.npz"):
