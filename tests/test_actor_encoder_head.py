@@ -100,7 +100,7 @@ def test_the_actor_and_the_critic_read_one_encoder_pass_and_the_gradients_go_whe
 
 
 def _trunk(policy, obs) -> th.Tensor:
-    """The input of the shared encoder's output head, by running the encoder with that head replaced."""
+    """The input of the shared encoder's output head, captured by a hook on a copy of the encoder."""
     encoder = copy.deepcopy(policy.encoder)
     head = output_head(encoder)
     captured = []

@@ -98,8 +98,7 @@ class ActorEncoderHead(BaseFeaturesExtractor):
     def __init__(self, encoder: BaseFeaturesExtractor):
         super().__init__(encoder._observation_space, encoder.features_dim)
         self.encoder = encoder
-        self.shared_head = output_head(encoder)
-        self.head = copy.deepcopy(self.shared_head)
+        self.head = copy.deepcopy(output_head(encoder))
         for module in self.head.modules():  # the same architecture, its own init
             if module is not self.head and hasattr(module, "reset_parameters"):
                 module.reset_parameters()  # type: ignore[operator]
@@ -107,7 +106,8 @@ class ActorEncoderHead(BaseFeaturesExtractor):
     def features(self, observations: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """``(critic's features, no gradient; actor's features)`` of preprocessed ``observations``."""
         trunks: list[th.Tensor] = []
-        hook = self.shared_head.register_forward_hook(lambda _m, inputs, _out: trunks.append(inputs[0]))
+        shared_head = output_head(self.encoder)  # derived, not a submodule: the encoder holds it
+        hook = shared_head.register_forward_hook(lambda _m, inputs, _out: trunks.append(inputs[0]))
         try:
             with th.no_grad():
                 critic_features = self.encoder(observations)
