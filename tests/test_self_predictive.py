@@ -67,5 +67,5 @@ def test_off_by_default_and_bad_settings_are_refused():
     assert model.policy.latent_predictor is None
     with pytest.raises(ValueError, match="self_predictive_coef must be >= 0"):
         DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=dict(self_predictive_coef=-1.0), **TINY)
-    with pytest.raises(ValueError, match="needs n_steps=1"):
+    with pytest.raises(ValueError, match="self_predictive_coef relates the next step to one action: it needs n_steps=1"):
         DrQ("PointCloudPolicy", make_env("box"), n_steps=3, policy_kwargs=KWARGS, **TINY)

@@ -197,11 +197,12 @@ class DrQ(SAC):
                     "n_steps": self.n_steps,
                     "gamma": self.gamma,
                 }
-        if self.n_steps > 1 and (self.policy_kwargs or {}).get("self_predictive_coef", 0) > 0:
-            raise ValueError(
-                "self_predictive_coef predicts the next step's features from one action: it needs n_steps=1 "
-                f"(got n_steps={self.n_steps}, whose next observation is n steps ahead)"
-            )
+        for name in ("self_predictive_coef", "inverse_dynamics_coef"):
+            if self.n_steps > 1 and (self.policy_kwargs or {}).get(name, 0) > 0:
+                raise ValueError(
+                    f"{name} relates the next step to one action: it needs n_steps=1 "
+                    f"(got n_steps={self.n_steps}, whose next observation is n steps ahead)"
+                )
         if self.actor_on_critic_features and (self.policy_kwargs or {}).get("actor_encoder_head", False):
             raise ValueError(
                 "actor_on_critic_features reuses the critic's features for the actor; with "
@@ -308,16 +309,40 @@ class DrQ(SAC):
         assert isinstance(loss, th.Tensor)
         return loss, features
 
+    def next_target_features(self, next_obs: PyTorchObs) -> th.Tensor:
+        """The target encoder's features of a fresh ``aug(s_(t+1))``, without gradient: what the auxiliary
+        losses relate the online features of ``aug(s_t)`` to."""
+        with th.no_grad():
+            return self.policy.encode(self.augment_copies(next_obs, 1), target=True)
+
     def self_prediction_loss(
-        self, features: th.Tensor, actions: th.Tensor, next_obs: PyTorchObs
+        self,
+        features: th.Tensor,
+        actions: th.Tensor,
+        next_obs: PyTorchObs,
+        next_features: th.Tensor | None = None,
     ) -> th.Tensor:
         """The one-step self-predictive loss (``DrQPolicy(self_predictive_coef=...)``): cosine distance
         ``2 - 2 cos`` between the predictor's output from the online ``features`` of ``aug(s_t)`` and
-        ``a_t``, and the target encoder's features of a fresh ``aug(s_(t+1))`` (no gradient), batch mean."""
-        with th.no_grad():
-            next_features = self.policy.encode(self.augment_copies(next_obs, 1), target=True)
+        ``a_t``, and the target encoder's features of a fresh ``aug(s_(t+1))`` (:meth:`next_target_features`,
+        unless given), batch mean."""
+        next_features = self.next_target_features(next_obs) if next_features is None else next_features
         predicted = self.policy.predict_next_features(features, actions)
         return (2 - 2 * F.cosine_similarity(predicted, next_features, dim=1)).mean()
+
+    def inverse_dynamics_loss(
+        self,
+        features: th.Tensor,
+        actions: th.Tensor,
+        next_obs: PyTorchObs,
+        next_features: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """The inverse-dynamics loss (``DrQPolicy(inverse_dynamics_coef=...)``): mean squared error between
+        the inverse model's action from the online ``features`` of ``aug(s_t)`` and the target encoder's of
+        ``aug(s_(t+1))`` (:meth:`next_target_features`, unless given), and the action ``a_t`` taken (in the
+        buffer's [-1, 1] scale)."""
+        next_features = self.next_target_features(next_obs) if next_features is None else next_features
+        return F.mse_loss(self.policy.predict_action(features, next_features), actions)
 
     def actor_features(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """The critic's features (detached) and the actor's of ``obs`` for the actor and temperature losses,
@@ -361,7 +386,8 @@ class DrQ(SAC):
             optimizers += [self.ent_coef_optimizer]
         self._update_learning_rate(optimizers)
 
-        actor_losses, critic_losses, ent_coefs, ent_coef_losses, prediction_losses = [], [], [], [], []
+        actor_losses, critic_losses, ent_coefs, ent_coef_losses = [], [], [], []
+        prediction_losses, inverse_losses = [], []
         for gradient_step in range(gradient_steps):
             step = self._n_updates + gradient_step
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
@@ -380,12 +406,22 @@ class DrQ(SAC):
             obs_copies = self.augment_copies(data.observations, self.n_estimate_copies)
             critic_loss, critic_features = self.critic_loss(obs_copies, data.actions, target_q)
             critic_losses.append(critic_loss.item())
-            if self.policy.self_predictive_coef > 0:  # the encoder also predicts the next features
-                prediction_loss = self.self_prediction_loss(
-                    critic_features[:batch_size], data.actions, data.next_observations
-                )
-                prediction_losses.append(prediction_loss.item())
-                critic_loss = critic_loss + self.policy.self_predictive_coef * prediction_loss
+            if self.policy.self_predictive_coef > 0 or self.policy.inverse_dynamics_coef > 0:
+                # the encoder also relates s_t to s_(t+1): their next features and / or the action between
+                next_features = self.next_target_features(data.next_observations)
+                features_t = critic_features[:batch_size]
+                if self.policy.self_predictive_coef > 0:
+                    prediction_loss = self.self_prediction_loss(
+                        features_t, data.actions, data.next_observations, next_features
+                    )
+                    prediction_losses.append(prediction_loss.item())
+                    critic_loss = critic_loss + self.policy.self_predictive_coef * prediction_loss
+                if self.policy.inverse_dynamics_coef > 0:
+                    inverse_loss = self.inverse_dynamics_loss(
+                        features_t, data.actions, data.next_observations, next_features
+                    )
+                    inverse_losses.append(inverse_loss.item())
+                    critic_loss = critic_loss + self.policy.inverse_dynamics_coef * inverse_loss
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
@@ -433,6 +469,8 @@ class DrQ(SAC):
             self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
         if prediction_losses:
             self.logger.record("train/self_prediction_loss", np.mean(prediction_losses))
+        if inverse_losses:
+            self.logger.record("train/inverse_dynamics_loss", np.mean(inverse_losses))
 
     def learn(
         self: SelfDrQ,

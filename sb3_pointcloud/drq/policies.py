@@ -150,7 +150,13 @@ class DrQPolicy(PointCloudPolicy):
         ``aug(s_t)`` and ``a_t`` to the target encoder's features of ``aug(s_(t+1))``, by cosine distance
         ``2 - 2 cos(g(f(s_t), a_t), sg f'(s_(t+1)))``. It asks the encoder to keep what predicts the next
         observation, the state among it. 0 (default): off, no predictor.
-    :param predictor_hidden: the predictor's hidden width (one ReLU layer).
+    :param predictor_hidden: the hidden width (one ReLU layer) of the predictor and of the inverse model.
+    :param inverse_dynamics_coef: weight of an inverse-dynamics loss on the critic's encoder (as in ICM,
+        https://arxiv.org/abs/1705.05363; issue 44), added to the critic loss: an inverse model ``h`` maps the
+        online features of ``aug(s_t)`` and the target encoder's features of ``aug(s_(t+1))`` (no gradient)
+        to ``a_t``, by mean squared error. The action changes the velocities between the two stacks, so the
+        encoder is asked to keep the velocities that the trained critics lose (issue 44's probe), from the
+        clouds alone. 0 (default): off, no inverse model.
     :param actor_encoder_head: give the actor an output head of its own (:class:`ActorEncoderHead`), as
         DrQ's actor has: its own Linear + LayerNorm on the shared encoder's detached trunk, trained by the
         actor loss, so that the actor no longer reads the critic's features (issue 44; default ``False``:
@@ -186,10 +192,16 @@ class DrQPolicy(PointCloudPolicy):
         self_predictive_coef: float = 0.0,
         predictor_hidden: int = 256,
         actor_encoder_head: bool = False,
+        inverse_dynamics_coef: float = 0.0,
     ):
-        if not self_predictive_coef >= 0:
-            raise ValueError(f"self_predictive_coef must be >= 0, got {self_predictive_coef}")
+        for name, coef in (
+            ("self_predictive_coef", self_predictive_coef),
+            ("inverse_dynamics_coef", inverse_dynamics_coef),
+        ):
+            if not coef >= 0:
+                raise ValueError(f"{name} must be >= 0, got {coef}")
         self.self_predictive_coef = float(self_predictive_coef)
+        self.inverse_dynamics_coef = float(inverse_dynamics_coef)
         self.predictor_hidden = int(predictor_hidden)
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
@@ -231,6 +243,7 @@ class DrQPolicy(PointCloudPolicy):
             self_predictive_coef=self.self_predictive_coef,
             predictor_hidden=self.predictor_hidden,
             actor_encoder_head=self.actor_encoder_head,
+            inverse_dynamics_coef=self.inverse_dynamics_coef,
         )
         return data
 
@@ -245,14 +258,17 @@ class DrQPolicy(PointCloudPolicy):
             self.actor.apply(orthogonal_init)
         if self.encoder_weights is not None:
             load_encoder_weights(self.critic.features_extractor, self.encoder_weights)
+        # The auxiliary models are trained with the Q heads, by the critic optimizer
+        features_dim, action_dim = (
+            self.critic.features_extractor.features_dim,
+            get_action_dim(self.action_space),
+        )
         self.latent_predictor: nn.Module | None = None
-        if self.self_predictive_coef > 0:  # trained with the Q heads, by the critic optimizer
-            features_dim = self.critic.features_extractor.features_dim
-            self.latent_predictor = nn.Sequential(
-                nn.Linear(features_dim + get_action_dim(self.action_space), self.predictor_hidden),
-                nn.ReLU(),
-                nn.Linear(self.predictor_hidden, features_dim),
-            ).to(self.device)
+        if self.self_predictive_coef > 0:  # (f(s_t), a_t) -> f'(s_(t+1))
+            self.latent_predictor = self.auxiliary_mlp(features_dim + action_dim, features_dim)
+        self.inverse_model: nn.Module | None = None
+        if self.inverse_dynamics_coef > 0:  # (f(s_t), f'(s_(t+1))) -> a_t
+            self.inverse_model = self.auxiliary_mlp(2 * features_dim, action_dim)
         self.actor.optimizer = self.optimizer_class(
             self.actor_head_parameters(),
             lr=lr_schedule(1),  # type: ignore[call-arg]
@@ -261,7 +277,12 @@ class DrQPolicy(PointCloudPolicy):
         # The critic loss trains the Q heads *and* the encoder; with encoder_lr_scale != 1 the encoder is a
         # parameter group of its own, whose LR_SCALE DrQ.train keeps through the learning-rate schedule (one
         # group otherwise, so that models saved before the option load as they were)
-        predictor = [] if self.latent_predictor is None else list(self.latent_predictor.parameters())
+        predictor = [
+            p
+            for model in (self.latent_predictor, self.inverse_model)
+            if model is not None
+            for p in model.parameters()
+        ]
         critic_parameters: Any = [*self.critic.parameters(), *predictor]
         if self.encoder_lr_scale != 1.0:
             encoder = list(self.critic.features_extractor.parameters())
@@ -280,6 +301,12 @@ class DrQPolicy(PointCloudPolicy):
         self.critic_target = self.make_critic(features_extractor=None)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.set_training_mode(False)
+
+    def auxiliary_mlp(self, in_dim: int, out_dim: int) -> nn.Module:
+        """The predictor's and the inverse model's MLP: one ReLU layer of ``predictor_hidden`` units."""
+        return nn.Sequential(
+            nn.Linear(in_dim, self.predictor_hidden), nn.ReLU(), nn.Linear(self.predictor_hidden, out_dim)
+        ).to(self.device)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> PointCloudActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
@@ -328,6 +355,11 @@ class DrQPolicy(PointCloudPolicy):
         """The latent predictor's guess of the target encoder's features of the next observation."""
         assert self.latent_predictor is not None, "self_predictive_coef is 0: the policy has no predictor"
         return self.latent_predictor(th.cat([features, actions], dim=1))
+
+    def predict_action(self, features: th.Tensor, next_features: th.Tensor) -> th.Tensor:
+        """The inverse model's guess of the action taken between ``features`` and ``next_features``."""
+        assert self.inverse_model is not None, "inverse_dynamics_coef is 0: the policy has no inverse model"
+        return self.inverse_model(th.cat([features, next_features], dim=1))
 
     def q_values(
         self, features: th.Tensor, actions: th.Tensor, target: bool = False
