@@ -64,6 +64,13 @@ def get_points_space(space: spaces.Space) -> spaces.Space:
     return space[POINTS_KEY] if isinstance(space, spaces.Dict) and POINTS_KEY in space.spaces else space
 
 
+def scale_gradient(tensor: th.Tensor, scale: float) -> th.Tensor:
+    """``tensor`` in the forward pass, ``scale`` x its gradient in the backward pass."""
+    if scale == 1.0:
+        return tensor
+    return scale * tensor + (1.0 - scale) * tensor.detach()
+
+
 class DrQ(SAC):
     """Data-regularized Q (DrQ) on top of SB3's SAC, with the defaults of the paper (Appendix A, DMC).
 
@@ -299,11 +306,14 @@ class DrQ(SAC):
         self, obs_copies: PyTorchObs, actions: th.Tensor, target_q: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
         """DrQ eq. 4: SAC's critic loss averaged over the M augmented copies ``obs_copies`` (``M * B`` rows,
-        from :meth:`augment_copies`) of the observations; its gradient trains the encoder. Also returns the
-        features ``(M * B, features_dim)``."""
+        from :meth:`augment_copies`) of the observations; its gradient trains the encoder (times the policy's
+        ``encoder_critic_grad_scale``). Also returns the features ``(M * B, features_dim)``, whose gradient
+        the auxiliary losses take unscaled."""
         m = self.n_estimate_copies
         features = self.policy.encode(obs_copies)
-        current_q = self.policy.q_values(features, actions.repeat(m, 1))
+        current_q = self.policy.q_values(
+            scale_gradient(features, self.policy.encoder_critic_grad_scale), actions.repeat(m, 1)
+        )
         target_q = target_q.repeat(m, 1)
         loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
         assert isinstance(loss, th.Tensor)

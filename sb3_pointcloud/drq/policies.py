@@ -139,6 +139,12 @@ class DrQPolicy(PointCloudPolicy):
     :param encoder_lr_scale: the encoder's learning rate as a multiple of the Q heads' (default 1: one rate,
         as the paper and DrQ; 0 freezes the encoder at its init, a bound of issue 44). A constant scale on the
         gradient would do nothing under Adam, which normalises it away; the rate is what moves the encoder.
+    :param encoder_critic_grad_scale: the factor on the critic loss's gradient where it enters the encoder
+        (default 1: DrQ). Under Adam only its ratio to the auxiliary losses' gradient matters: 0 trains the
+        encoder by ``self_predictive_coef`` / ``inverse_dynamics_coef`` alone, the Q heads on its features
+        (representation learning decoupled from RL, as in https://arxiv.org/abs/2009.08319; issue 44: the
+        latent prediction alone teaches the velocities that the critic's gradient erodes). 0 without an
+        auxiliary loss is refused: the encoder would not learn (``encoder_lr_scale=0`` freezes it).
     :param encoder_weights: a file holding the encoder's ``state_dict`` (``th.save(extractor.state_dict(),
         file)``, e.g. ``benchmarks/dmc_state_probe.py --save-encoder``), loaded into the encoder before the
         target critic copies it (after ``weight_init``). With ``encoder_lr_scale=0`` the encoder stays as
@@ -188,6 +194,7 @@ class DrQPolicy(PointCloudPolicy):
         mixed_precision: str | None = AUTO_PRECISION,
         weight_init: str | None = None,
         encoder_lr_scale: float = 1.0,
+        encoder_critic_grad_scale: float = 1.0,
         encoder_weights: str | None = None,
         self_predictive_coef: float = 0.0,
         predictor_hidden: int = 256,
@@ -202,6 +209,14 @@ class DrQPolicy(PointCloudPolicy):
                 raise ValueError(f"{name} must be >= 0, got {coef}")
         self.self_predictive_coef = float(self_predictive_coef)
         self.inverse_dynamics_coef = float(inverse_dynamics_coef)
+        if not 0 <= encoder_critic_grad_scale <= 1:
+            raise ValueError(f"encoder_critic_grad_scale must be in [0, 1], got {encoder_critic_grad_scale}")
+        if encoder_critic_grad_scale == 0 and self.self_predictive_coef == self.inverse_dynamics_coef == 0:
+            raise ValueError(
+                "encoder_critic_grad_scale=0 leaves the encoder no gradient without an auxiliary loss: set "
+                "self_predictive_coef or inverse_dynamics_coef > 0, or freeze it with encoder_lr_scale=0"
+            )
+        self.encoder_critic_grad_scale = float(encoder_critic_grad_scale)
         self.predictor_hidden = int(predictor_hidden)
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
@@ -240,6 +255,7 @@ class DrQPolicy(PointCloudPolicy):
         data.update(
             weight_init=self.weight_init,
             encoder_lr_scale=self.encoder_lr_scale,
+            encoder_critic_grad_scale=self.encoder_critic_grad_scale,
             self_predictive_coef=self.self_predictive_coef,
             predictor_hidden=self.predictor_hidden,
             actor_encoder_head=self.actor_encoder_head,
