@@ -54,15 +54,8 @@ def auxiliary_loss(model: DrQ, batch_size: int) -> th.Tensor:
     """The policy's auxiliary losses on one replay batch, weighted as in ``DrQ.train``."""
     data = model.replay_buffer.sample(batch_size)  # type: ignore[union-attr]
     features = model.policy.encode(model.augment_copies(data.observations, 1))
-    next_features = model.next_target_features(data.next_observations)
-    loss = th.zeros(())
-    if model.policy.inverse_dynamics_coef > 0:
-        inverse = model.inverse_dynamics_loss(features, data.actions, data.next_observations, next_features)
-        loss = loss + model.policy.inverse_dynamics_coef * inverse
-    if model.policy.self_predictive_coef > 0:
-        predictive = model.self_prediction_loss(features, data.actions, data.next_observations, next_features)
-        loss = loss + model.policy.self_predictive_coef * predictive
-    return loss
+    losses = model.auxiliary_losses(features, data.actions, data.next_observations).values()
+    return sum((coef * loss for coef, loss in losses), th.zeros(()))
 
 
 def train_encoder(model: DrQ, updates: int) -> float:

@@ -205,3 +205,23 @@ def projection_loss(features):
     generator = th.Generator().manual_seed(12345)
     weights = th.randn(features.shape[-1], generator=generator, dtype=th.float64)
     return (features * weights.to(features.device, features.dtype)).sum()
+
+
+def saved_and_loaded(model, tmp_path, module: str):
+    """Save the box-env DrQ ``model`` under ``tmp_path``, load it, and check that ``model.policy.<module>``'s
+    weights and the deterministic action come back as they were; returns the loaded model."""
+    import torch as th
+
+    from sb3_pointcloud.drq import DrQ
+
+    env = make_env("box")
+    obs, _ = env.reset(seed=1)
+    action = model.predict(obs, deterministic=True)[0]
+    model.save(tmp_path / "model")
+    loaded = DrQ.load(tmp_path / "model", env=env)
+    saved, restored = getattr(model.policy, module), getattr(loaded.policy, module)
+    assert restored is not None
+    for a, b in zip(saved.parameters(), restored.parameters(), strict=True):
+        assert th.equal(a, b)
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+    return loaded

@@ -4,10 +4,9 @@ the action taken; it trains with the critic, is logged, and saves and loads with
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch as th
-from envs import TINY, make_env
+from envs import TINY, make_env, saved_and_loaded
 
 from sb3_pointcloud.drq import DrQ
 
@@ -26,7 +25,9 @@ def test_the_inverse_loss_trains_the_online_encoder_and_the_inverse_model_only(k
     data = model.replay_buffer.sample(8)
     features = model.policy.encode(model.augment_copies(data.observations, 1))
     model.policy.zero_grad(set_to_none=True)
-    loss = model.inverse_dynamics_loss(features, data.actions, data.next_observations)
+    loss = model.inverse_dynamics_loss(
+        features, data.actions, model.next_target_features(data.next_observations)
+    )
     assert loss.shape == () and loss.item() >= 0
     loss.backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.policy.inverse_model.parameters())
@@ -42,12 +43,10 @@ def test_the_loss_is_the_squared_error_to_the_action_taken():
     features = model.policy.encode(data.observations)
     next_features = model.next_target_features(data.next_observations)
     predicted = model.policy.predict_action(features, next_features)
-    loss = model.inverse_dynamics_loss(features, data.actions, data.next_observations, next_features)
+    loss = model.inverse_dynamics_loss(features, data.actions, next_features)
     th.testing.assert_close(loss, ((predicted - data.actions) ** 2).mean())
     # an action the model would have to guess costs more than the one it predicts
-    wrong = model.inverse_dynamics_loss(
-        features, predicted.detach() + 1.0, data.next_observations, next_features
-    )
+    wrong = model.inverse_dynamics_loss(features, predicted.detach() + 1.0, next_features)
     assert wrong.item() > loss.item() - 1e-6 and wrong.item() == pytest.approx(
         ((predicted - predicted.detach() - 1.0) ** 2).mean().item(), rel=1e-5
     )
@@ -62,17 +61,8 @@ def test_training_logs_the_loss_moves_the_model_and_saves_and_loads(tmp_path):
     assert all(
         not th.equal(a, b) for a, b in zip(before, model.policy.inverse_model.parameters(), strict=True)
     )
-    env = make_env("box")
-    obs, _ = env.reset(seed=1)
-    action = model.predict(obs, deterministic=True)[0]
-    model.save(tmp_path / "model")
-    loaded = DrQ.load(tmp_path / "model", env=env)
-    assert loaded.policy.inverse_dynamics_coef == 1.0 and loaded.policy.inverse_model is not None
-    for a, b in zip(
-        model.policy.inverse_model.parameters(), loaded.policy.inverse_model.parameters(), strict=True
-    ):
-        assert th.equal(a, b)
-    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+    loaded = saved_and_loaded(model, tmp_path, "inverse_model")
+    assert loaded.policy.inverse_dynamics_coef == 1.0
 
 
 def test_off_by_default_and_bad_settings_are_refused():

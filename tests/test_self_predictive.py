@@ -4,10 +4,9 @@ critic, is logged, and saves and loads with the same action."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch as th
-from envs import TINY, make_env
+from envs import TINY, make_env, saved_and_loaded
 
 from sb3_pointcloud.drq import DrQ
 
@@ -26,7 +25,9 @@ def test_the_prediction_loss_trains_the_online_encoder_and_the_predictor_only(ki
     data = model.replay_buffer.sample(8)
     features = model.policy.encode(model.augment_copies(data.observations, 1))
     model.policy.zero_grad(set_to_none=True)
-    loss = model.self_prediction_loss(features, data.actions, data.next_observations)
+    loss = model.self_prediction_loss(
+        features, data.actions, model.next_target_features(data.next_observations)
+    )
     assert loss.shape == () and 0 <= loss.item() <= 4  # 2 - 2 cos
     loss.backward()
     assert all(
@@ -49,17 +50,8 @@ def test_training_logs_the_prediction_loss_and_saves_and_loads(tmp_path):
         for a, b in zip(predictor_before, model.policy.latent_predictor.parameters(), strict=True)
     ]
     assert all(moved)
-    env = make_env("box")
-    obs, _ = env.reset(seed=1)
-    action = model.predict(obs, deterministic=True)[0]
-    model.save(tmp_path / "model")
-    loaded = DrQ.load(tmp_path / "model", env=env)
-    assert loaded.policy.self_predictive_coef == 1.0 and loaded.policy.latent_predictor is not None
-    for a, b in zip(
-        model.policy.latent_predictor.parameters(), loaded.policy.latent_predictor.parameters(), strict=True
-    ):
-        assert th.equal(a, b)
-    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
+    loaded = saved_and_loaded(model, tmp_path, "latent_predictor")
+    assert loaded.policy.self_predictive_coef == 1.0
 
 
 def test_off_by_default_and_bad_settings_are_refused():
@@ -67,5 +59,7 @@ def test_off_by_default_and_bad_settings_are_refused():
     assert model.policy.latent_predictor is None
     with pytest.raises(ValueError, match="self_predictive_coef must be >= 0"):
         DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=dict(self_predictive_coef=-1.0), **TINY)
-    with pytest.raises(ValueError, match="self_predictive_coef relates the next step to one action: it needs n_steps=1"):
+    with pytest.raises(
+        ValueError, match="self_predictive_coef relates the next step to one action: it needs n_steps=1"
+    ):
         DrQ("PointCloudPolicy", make_env("box"), n_steps=3, policy_kwargs=KWARGS, **TINY)

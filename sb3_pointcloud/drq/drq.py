@@ -16,6 +16,7 @@ point-cloud and image agents with DrQ (Kostrikov et al., https://arxiv.org/abs/2
 from __future__ import annotations
 
 import warnings
+from collections import defaultdict
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
@@ -326,33 +327,37 @@ class DrQ(SAC):
             return self.policy.encode(self.augment_copies(next_obs, 1), target=True)
 
     def self_prediction_loss(
-        self,
-        features: th.Tensor,
-        actions: th.Tensor,
-        next_obs: PyTorchObs,
-        next_features: th.Tensor | None = None,
+        self, features: th.Tensor, actions: th.Tensor, next_features: th.Tensor
     ) -> th.Tensor:
         """The one-step self-predictive loss (``DrQPolicy(self_predictive_coef=...)``): cosine distance
         ``2 - 2 cos`` between the predictor's output from the online ``features`` of ``aug(s_t)`` and
-        ``a_t``, and the target encoder's features of a fresh ``aug(s_(t+1))`` (:meth:`next_target_features`,
-        unless given), batch mean."""
-        next_features = self.next_target_features(next_obs) if next_features is None else next_features
+        ``a_t``, and the target encoder's ``next_features`` (:meth:`next_target_features`), batch mean."""
         predicted = self.policy.predict_next_features(features, actions)
         return (2 - 2 * F.cosine_similarity(predicted, next_features, dim=1)).mean()
 
     def inverse_dynamics_loss(
-        self,
-        features: th.Tensor,
-        actions: th.Tensor,
-        next_obs: PyTorchObs,
-        next_features: th.Tensor | None = None,
+        self, features: th.Tensor, actions: th.Tensor, next_features: th.Tensor
     ) -> th.Tensor:
         """The inverse-dynamics loss (``DrQPolicy(inverse_dynamics_coef=...)``): mean squared error between
-        the inverse model's action from the online ``features`` of ``aug(s_t)`` and the target encoder's of
-        ``aug(s_(t+1))`` (:meth:`next_target_features`, unless given), and the action ``a_t`` taken (in the
-        buffer's [-1, 1] scale)."""
-        next_features = self.next_target_features(next_obs) if next_features is None else next_features
+        the inverse model's action from the online ``features`` of ``aug(s_t)`` and the target encoder's
+        ``next_features`` (:meth:`next_target_features`), and the action ``a_t`` taken (in the buffer's
+        [-1, 1] scale)."""
         return F.mse_loss(self.policy.predict_action(features, next_features), actions)
+
+    def auxiliary_losses(
+        self, features: th.Tensor, actions: th.Tensor, next_obs: PyTorchObs
+    ) -> dict[str, tuple[float, th.Tensor]]:
+        """The policy's auxiliary losses on the encoder (those with a coefficient > 0), by log name: their
+        coefficient and unweighted loss, from one target-encoder pass on ``next_obs``. Empty without any."""
+        losses = {
+            "self_prediction_loss": (self.policy.self_predictive_coef, self.self_prediction_loss),
+            "inverse_dynamics_loss": (self.policy.inverse_dynamics_coef, self.inverse_dynamics_loss),
+        }
+        active = {name: (coef, loss) for name, (coef, loss) in losses.items() if coef > 0}
+        if not active:
+            return {}
+        next_features = self.next_target_features(next_obs)
+        return {name: (coef, loss(features, actions, next_features)) for name, (coef, loss) in active.items()}
 
     def actor_features(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """The critic's features (detached) and the actor's of ``obs`` for the actor and temperature losses,
@@ -397,7 +402,7 @@ class DrQ(SAC):
         self._update_learning_rate(optimizers)
 
         actor_losses, critic_losses, ent_coefs, ent_coef_losses = [], [], [], []
-        prediction_losses, inverse_losses = [], []
+        auxiliary_logs: dict[str, list[float]] = defaultdict(list)
         for gradient_step in range(gradient_steps):
             step = self._n_updates + gradient_step
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
@@ -416,22 +421,12 @@ class DrQ(SAC):
             obs_copies = self.augment_copies(data.observations, self.n_estimate_copies)
             critic_loss, critic_features = self.critic_loss(obs_copies, data.actions, target_q)
             critic_losses.append(critic_loss.item())
-            if self.policy.self_predictive_coef > 0 or self.policy.inverse_dynamics_coef > 0:
-                # the encoder also relates s_t to s_(t+1): their next features and / or the action between
-                next_features = self.next_target_features(data.next_observations)
-                features_t = critic_features[:batch_size]
-                if self.policy.self_predictive_coef > 0:
-                    prediction_loss = self.self_prediction_loss(
-                        features_t, data.actions, data.next_observations, next_features
-                    )
-                    prediction_losses.append(prediction_loss.item())
-                    critic_loss = critic_loss + self.policy.self_predictive_coef * prediction_loss
-                if self.policy.inverse_dynamics_coef > 0:
-                    inverse_loss = self.inverse_dynamics_loss(
-                        features_t, data.actions, data.next_observations, next_features
-                    )
-                    inverse_losses.append(inverse_loss.item())
-                    critic_loss = critic_loss + self.policy.inverse_dynamics_coef * inverse_loss
+            # the encoder also relates s_t to s_(t+1): their next features and / or the action between
+            for name, (coef, loss) in self.auxiliary_losses(
+                critic_features[:batch_size], data.actions, data.next_observations
+            ).items():
+                auxiliary_logs[name].append(loss.item())
+                critic_loss = critic_loss + coef * loss
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
@@ -477,10 +472,8 @@ class DrQ(SAC):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         if ent_coef_losses:
             self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
-        if prediction_losses:
-            self.logger.record("train/self_prediction_loss", np.mean(prediction_losses))
-        if inverse_losses:
-            self.logger.record("train/inverse_dynamics_loss", np.mean(inverse_losses))
+        for name, values in auxiliary_logs.items():
+            self.logger.record(f"train/{name}", np.mean(values))
 
     def learn(
         self: SelfDrQ,
