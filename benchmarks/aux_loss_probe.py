@@ -34,7 +34,8 @@ import torch as th
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import polyak_update
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# appended, not prepended: first on sys.path, our envs.py would shadow tests/envs.py
+sys.path.append(str(Path(__file__).resolve().parent))
 from dmc_state_probe import cells, linear_r2
 from offline_td_screen import build, collect, fill
 

@@ -133,7 +133,8 @@ def state_policy_dataset(
     collects its data; every sixth episode is held out, so that both kinds are."""
     import sys
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    # appended, not prepended: first on sys.path, our envs.py would shadow tests/envs.py
+    sys.path.append(str(Path(__file__).resolve().parent))
     from offline_td_screen import collect
 
     from sb3_pointcloud.drq import DrQ

@@ -51,7 +51,8 @@ from sb3_pointcloud.envs.reacher3d import make_reacher3d
 from sb3_pointcloud.experiments.configs import REACHER3D_CPU_ENV_KWARGS, TEMPORAL_ENCODER_KWARGS
 from sb3_pointcloud.pointcloud.layout import default_layout
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+# appended, not prepended: first on sys.path, our envs.py would shadow tests/envs.py
+sys.path.append(os.path.dirname(os.path.abspath(__file__)))
 from geometric_floor import sphere_centre  # a sibling benchmark (benchmarks/ on sys.path above)
 
 #: Reacher3D's ``action_scale``: an action moves the agent by 20 * a metres

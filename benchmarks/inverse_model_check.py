@@ -25,7 +25,8 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# appended, not prepended: first on sys.path, our envs.py would shadow tests/envs.py
+sys.path.append(str(Path(__file__).resolve().parent))
 from dmc_state_probe import load_agent
 
 import sb3_pointcloud  # noqa: F401  (registers the env ids)

@@ -49,7 +49,8 @@ import torch as th
 import yaml
 from stable_baselines3.common.logger import configure
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# appended, not prepended: first on sys.path, our envs.py would shadow tests/envs.py
+sys.path.append(str(Path(__file__).resolve().parent))
 from dmc_state_probe import linear_r2, state_groups
 
 from sb3_pointcloud.drq import DrQ

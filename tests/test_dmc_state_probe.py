@@ -10,7 +10,7 @@ import pytest
 import torch as th
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.append(str(ROOT / "benchmarks"))  # appended: first, benchmarks/envs.py shadows tests/envs.py
 
 import dmc_state_probe  # noqa: E402
 
