@@ -15,7 +15,8 @@ policy (what ``benchmarks/inverse_model_check.py`` found it does on an agent's o
 teaches no velocity even here is a dead end; one that does points at its shortcut in RL.
 
 Variants: ``fresh`` (the encoder at its init, no updates), ``inverse`` (``inverse_dynamics_coef=1``),
-``predictive`` (``self_predictive_coef=1``), ``both``.
+``predictive`` (``self_predictive_coef=1``), ``both``, ``reward`` (``reward_prediction_coef=1``),
+``predictive+reward``.
 
 Paper: https://arxiv.org/abs/2306.06799
 """
@@ -48,6 +49,8 @@ VARIANTS: dict[str, dict[str, float]] = {
     "inverse": {"inverse_dynamics_coef": 1.0},
     "predictive": {"self_predictive_coef": 1.0},
     "both": {"inverse_dynamics_coef": 1.0, "self_predictive_coef": 1.0},
+    "reward": {"reward_prediction_coef": 1.0},
+    "predictive+reward": {"self_predictive_coef": 1.0, "reward_prediction_coef": 1.0},
 }
 
 
@@ -55,7 +58,7 @@ def auxiliary_loss(model: DrQ, batch_size: int) -> th.Tensor:
     """The policy's auxiliary losses on one replay batch, weighted as in ``DrQ.train``."""
     data = model.replay_buffer.sample(batch_size)  # type: ignore[union-attr]
     features = model.policy.encode(model.augment_copies(data.observations, 1))
-    losses = model.auxiliary_losses(features, data.actions, data.next_observations).values()
+    losses = model.auxiliary_losses(features, data.actions, data.next_observations, data.rewards).values()
     return sum((coef * loss for coef, loss in losses), th.zeros(()))
 
 

@@ -70,5 +70,5 @@ def test_off_by_default_and_bad_settings_are_refused():
     assert model.policy.inverse_model is None
     with pytest.raises(ValueError, match="inverse_dynamics_coef must be >= 0"):
         DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=dict(inverse_dynamics_coef=-1.0), **TINY)
-    with pytest.raises(ValueError, match="inverse_dynamics_coef relates the next step to one action"):
+    with pytest.raises(ValueError, match="inverse_dynamics_coef relates one step to one action"):
         DrQ("PointCloudPolicy", make_env("box"), n_steps=3, policy_kwargs=KWARGS, **TINY)

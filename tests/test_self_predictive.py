@@ -60,6 +60,6 @@ def test_off_by_default_and_bad_settings_are_refused():
     with pytest.raises(ValueError, match="self_predictive_coef must be >= 0"):
         DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=dict(self_predictive_coef=-1.0), **TINY)
     with pytest.raises(
-        ValueError, match="self_predictive_coef relates the next step to one action: it needs n_steps=1"
+        ValueError, match="self_predictive_coef relates one step to one action: it needs n_steps=1"
     ):
         DrQ("PointCloudPolicy", make_env("box"), n_steps=3, policy_kwargs=KWARGS, **TINY)

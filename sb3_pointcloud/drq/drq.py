@@ -205,11 +205,11 @@ class DrQ(SAC):
                     "n_steps": self.n_steps,
                     "gamma": self.gamma,
                 }
-        for name in ("self_predictive_coef", "inverse_dynamics_coef"):
+        for name in ("self_predictive_coef", "inverse_dynamics_coef", "reward_prediction_coef"):
             if self.n_steps > 1 and (self.policy_kwargs or {}).get(name, 0) > 0:
                 raise ValueError(
-                    f"{name} relates the next step to one action: it needs n_steps=1 "
-                    f"(got n_steps={self.n_steps}, whose next observation is n steps ahead)"
+                    f"{name} relates one step to one action: it needs n_steps=1 (got n_steps="
+                    f"{self.n_steps}, whose next observation is n steps ahead and reward an n-step sum)"
                 )
         if self.actor_on_critic_features and (self.policy_kwargs or {}).get("actor_encoder_head", False):
             raise ValueError(
@@ -344,20 +344,36 @@ class DrQ(SAC):
         [-1, 1] scale)."""
         return F.mse_loss(self.policy.predict_action(features, next_features), actions)
 
+    def reward_prediction_loss(
+        self, features: th.Tensor, actions: th.Tensor, rewards: th.Tensor
+    ) -> th.Tensor:
+        """The reward-prediction loss (``DrQPolicy(reward_prediction_coef=...)``): mean squared error between
+        the reward model's guess from the online ``features`` of ``aug(s_t)`` and ``a_t``, and ``r_t``."""
+        return F.mse_loss(self.policy.predict_reward(features, actions), rewards)
+
     def auxiliary_losses(
-        self, features: th.Tensor, actions: th.Tensor, next_obs: PyTorchObs
+        self, features: th.Tensor, actions: th.Tensor, next_obs: PyTorchObs, rewards: th.Tensor
     ) -> dict[str, tuple[float, th.Tensor]]:
         """The policy's auxiliary losses on the encoder (those with a coefficient > 0), by log name: their
-        coefficient and unweighted loss, from one target-encoder pass on ``next_obs``. Empty without any."""
-        losses = {
-            "self_prediction_loss": (self.policy.self_predictive_coef, self.self_prediction_loss),
-            "inverse_dynamics_loss": (self.policy.inverse_dynamics_coef, self.inverse_dynamics_loss),
+        coefficient and unweighted loss, the two that relate ``s_t`` to ``s_(t+1)`` from one target-encoder
+        pass on ``next_obs``. Empty without any."""
+        policy = self.policy
+        losses: dict[str, tuple[float, th.Tensor]] = {}
+        if policy.reward_prediction_coef > 0:
+            losses["reward_prediction_loss"] = (
+                policy.reward_prediction_coef,
+                self.reward_prediction_loss(features, actions, rewards),
+            )
+        next_state_losses = {
+            "self_prediction_loss": (policy.self_predictive_coef, self.self_prediction_loss),
+            "inverse_dynamics_loss": (policy.inverse_dynamics_coef, self.inverse_dynamics_loss),
         }
-        active = {name: (coef, loss) for name, (coef, loss) in losses.items() if coef > 0}
-        if not active:
-            return {}
-        next_features = self.next_target_features(next_obs)
-        return {name: (coef, loss(features, actions, next_features)) for name, (coef, loss) in active.items()}
+        active = {name: (coef, loss) for name, (coef, loss) in next_state_losses.items() if coef > 0}
+        if active:
+            next_features = self.next_target_features(next_obs)
+            for name, (coef, loss) in active.items():
+                losses[name] = (coef, loss(features, actions, next_features))
+        return losses
 
     def actor_features(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """The critic's features (detached) and the actor's of ``obs`` for the actor and temperature losses,
@@ -421,9 +437,9 @@ class DrQ(SAC):
             obs_copies = self.augment_copies(data.observations, self.n_estimate_copies)
             critic_loss, critic_features = self.critic_loss(obs_copies, data.actions, target_q)
             critic_losses.append(critic_loss.item())
-            # the encoder also relates s_t to s_(t+1): their next features and / or the action between
+            # the encoder also relates s_t to s_(t+1) (their next features, the action between) or to r_t
             for name, (coef, loss) in self.auxiliary_losses(
-                critic_features[:batch_size], data.actions, data.next_observations
+                critic_features[:batch_size], data.actions, data.next_observations, data.rewards
             ).items():
                 auxiliary_logs[name].append(loss.item())
                 critic_loss = critic_loss + coef * loss

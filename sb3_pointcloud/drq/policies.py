@@ -19,7 +19,7 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.preprocessing import get_action_dim, preprocess_obs
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
@@ -163,6 +163,13 @@ class DrQPolicy(PointCloudPolicy):
         to ``a_t``, by mean squared error. The action changes the velocities between the two stacks, so the
         encoder is asked to keep the velocities that the trained critics lose (issue 44's probe), from the
         clouds alone. 0 (default): off, no inverse model.
+    :param reward_prediction_coef: weight of a reward-prediction loss on the critic's encoder (as in
+        UNREAL, https://arxiv.org/abs/1611.05397, and the reward heads of TACO / DBC; issue 44), added to the
+        critic loss: a reward model ``r(f(aug s_t), a_t)``, an MLP of a Q head's architecture (the critic's
+        ``net_arch``), fitted to ``r_t`` by mean squared error. A stationary, supervised form of the critic's
+        own signal: with ``encoder_critic_grad_scale=0`` it is what keeps a one-step task (Reacher3D, where
+        ``Q = r``), which has no dynamics for the latent prediction to learn, in the encoder (there a reward
+        model of one 256-unit layer does not: 8.7 m against 2.8 m with 1024 units). 0 (default): off.
     :param actor_encoder_head: give the actor an output head of its own (:class:`ActorEncoderHead`), as
         DrQ's actor has: its own Linear + LayerNorm on the shared encoder's detached trunk, trained by the
         actor loss, so that the actor no longer reads the critic's features (issue 44; default ``False``:
@@ -200,21 +207,25 @@ class DrQPolicy(PointCloudPolicy):
         predictor_hidden: int = 256,
         actor_encoder_head: bool = False,
         inverse_dynamics_coef: float = 0.0,
+        reward_prediction_coef: float = 0.0,
     ):
-        for name, coef in (
-            ("self_predictive_coef", self_predictive_coef),
-            ("inverse_dynamics_coef", inverse_dynamics_coef),
-        ):
+        coefs = {
+            "self_predictive_coef": self_predictive_coef,
+            "inverse_dynamics_coef": inverse_dynamics_coef,
+            "reward_prediction_coef": reward_prediction_coef,
+        }
+        for name, coef in coefs.items():
             if not coef >= 0:
                 raise ValueError(f"{name} must be >= 0, got {coef}")
         self.self_predictive_coef = float(self_predictive_coef)
         self.inverse_dynamics_coef = float(inverse_dynamics_coef)
+        self.reward_prediction_coef = float(reward_prediction_coef)
         if not 0 <= encoder_critic_grad_scale <= 1:
             raise ValueError(f"encoder_critic_grad_scale must be in [0, 1], got {encoder_critic_grad_scale}")
-        if encoder_critic_grad_scale == 0 and self.self_predictive_coef == self.inverse_dynamics_coef == 0:
+        if encoder_critic_grad_scale == 0 and not any(coef > 0 for coef in coefs.values()):
             raise ValueError(
                 "encoder_critic_grad_scale=0 leaves the encoder no gradient without an auxiliary loss: set "
-                "self_predictive_coef or inverse_dynamics_coef > 0, or freeze it with encoder_lr_scale=0"
+                f"one of {', '.join(coefs)} > 0, or freeze it with encoder_lr_scale=0"
             )
         self.encoder_critic_grad_scale = float(encoder_critic_grad_scale)
         self.predictor_hidden = int(predictor_hidden)
@@ -260,6 +271,7 @@ class DrQPolicy(PointCloudPolicy):
             predictor_hidden=self.predictor_hidden,
             actor_encoder_head=self.actor_encoder_head,
             inverse_dynamics_coef=self.inverse_dynamics_coef,
+            reward_prediction_coef=self.reward_prediction_coef,
         )
         return data
 
@@ -285,6 +297,12 @@ class DrQPolicy(PointCloudPolicy):
         self.inverse_model: nn.Module | None = None
         if self.inverse_dynamics_coef > 0:  # (f(s_t), f'(s_(t+1))) -> a_t
             self.inverse_model = self.auxiliary_mlp(2 * features_dim, action_dim)
+        self.reward_model: nn.Module | None = None
+        if self.reward_prediction_coef > 0:  # (f(s_t), a_t) -> r_t
+            q_head = create_mlp(
+                features_dim + action_dim, 1, self.critic_kwargs["net_arch"], self.activation_fn
+            )
+            self.reward_model = nn.Sequential(*q_head).to(self.device)
         self.actor.optimizer = self.optimizer_class(
             self.actor_head_parameters(),
             lr=lr_schedule(1),  # type: ignore[call-arg]
@@ -295,7 +313,7 @@ class DrQPolicy(PointCloudPolicy):
         # group otherwise, so that models saved before the option load as they were)
         predictor = [
             p
-            for model in (self.latent_predictor, self.inverse_model)
+            for model in (self.latent_predictor, self.inverse_model, self.reward_model)
             if model is not None
             for p in model.parameters()
         ]
@@ -376,6 +394,11 @@ class DrQPolicy(PointCloudPolicy):
         """The inverse model's guess of the action taken between ``features`` and ``next_features``."""
         assert self.inverse_model is not None, "inverse_dynamics_coef is 0: the policy has no inverse model"
         return self.inverse_model(th.cat([features, next_features], dim=1))
+
+    def predict_reward(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """The reward model's guess of ``r_t``, shape ``(B, 1)``."""
+        assert self.reward_model is not None, "reward_prediction_coef is 0: the policy has no reward model"
+        return self.reward_model(th.cat([features, actions], dim=1))
 
     def q_values(
         self, features: th.Tensor, actions: th.Tensor, target: bool = False
