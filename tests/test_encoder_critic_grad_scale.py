@@ -9,7 +9,7 @@ import torch as th
 from envs import TINY, make_env
 
 from sb3_pointcloud.drq import DrQ
-from sb3_pointcloud.drq.drq import scale_gradient
+from sb3_pointcloud.drq.policies import scale_gradient
 
 
 def filled(**policy_kwargs) -> DrQ:

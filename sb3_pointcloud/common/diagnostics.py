@@ -43,7 +43,9 @@ DIAGNOSTICS_FILE = "diagnostics.jsonl"
 
 
 def _point_encoder(extractor: th.nn.Module) -> PointNetExtractor | None:
-    """The PointNet inside an extractor (itself, or the visual part of the Dict extractor), else ``None``."""
+    """The PointNet inside an extractor (itself, the visual part of the Dict extractor, or the critic's
+    stream of DrQ's ``auxiliary_encoder``), else ``None``."""
+    extractor = getattr(extractor, "critic_stream", extractor)
     for candidate in (extractor, getattr(extractor, "visual", None)):
         if isinstance(candidate, PointNetExtractor):
             return candidate

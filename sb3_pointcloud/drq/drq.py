@@ -65,13 +65,6 @@ def get_points_space(space: spaces.Space) -> spaces.Space:
     return space[POINTS_KEY] if isinstance(space, spaces.Dict) and POINTS_KEY in space.spaces else space
 
 
-def scale_gradient(tensor: th.Tensor, scale: float) -> th.Tensor:
-    """``tensor`` in the forward pass, ``scale`` x its gradient in the backward pass."""
-    if scale == 1.0:
-        return tensor
-    return scale * tensor + (1.0 - scale) * tensor.detach()
-
-
 class DrQ(SAC):
     """Data-regularized Q (DrQ) on top of SB3's SAC, with the defaults of the paper (Appendix A, DMC).
 
@@ -312,19 +305,20 @@ class DrQ(SAC):
         the auxiliary losses take unscaled."""
         m = self.n_estimate_copies
         features = self.policy.encode(obs_copies)
-        current_q = self.policy.q_values(
-            scale_gradient(features, self.policy.encoder_critic_grad_scale), actions.repeat(m, 1)
-        )
+        current_q = self.policy.q_values(self.policy.q_input_features(features), actions.repeat(m, 1))
         target_q = target_q.repeat(m, 1)
         loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
         assert isinstance(loss, th.Tensor)
         return loss, features
 
     def next_target_features(self, next_obs: PyTorchObs) -> th.Tensor:
-        """The target encoder's features of a fresh ``aug(s_(t+1))``, without gradient: what the auxiliary
-        losses relate the online features of ``aug(s_t)`` to."""
+        """The target encoder's features of a fresh ``aug(s_(t+1))`` (its auxiliary stream's with
+        ``auxiliary_encoder``), without gradient: what the auxiliary losses relate the online features of
+        ``aug(s_t)`` to."""
         with th.no_grad():
-            return self.policy.encode(self.augment_copies(next_obs, 1), target=True)
+            return self.policy.auxiliary_features(
+                self.policy.encode(self.augment_copies(next_obs, 1), target=True)
+            )
 
     def self_prediction_loss(
         self, features: th.Tensor, actions: th.Tensor, next_features: th.Tensor
@@ -356,8 +350,10 @@ class DrQ(SAC):
     ) -> dict[str, tuple[float, th.Tensor]]:
         """The policy's auxiliary losses on the encoder (those with a coefficient > 0), by log name: their
         coefficient and unweighted loss, the two that relate ``s_t`` to ``s_(t+1)`` from one target-encoder
-        pass on ``next_obs``. Empty without any."""
+        pass on ``next_obs``. Empty without any. ``features`` are the encoder's (all columns): the losses
+        take the auxiliary stream's with ``auxiliary_encoder``."""
         policy = self.policy
+        features = policy.auxiliary_features(features)
         losses: dict[str, tuple[float, th.Tensor]] = {}
         if policy.reward_prediction_coef > 0:
             losses["reward_prediction_loss"] = (

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch as th
 from gymnasium import spaces
@@ -48,6 +48,13 @@ def orthogonal_init(module: nn.Module) -> None:
         nn.init.orthogonal_(module.weight, gain)
         if module.bias is not None:
             nn.init.zeros_(module.bias)
+
+
+def scale_gradient(tensor: th.Tensor, scale: float) -> th.Tensor:
+    """``tensor`` in the forward pass, ``scale`` x its gradient in the backward pass."""
+    if scale == 1.0:
+        return tensor
+    return scale * tensor + (1.0 - scale) * tensor.detach()
 
 
 def load_encoder_weights(encoder: nn.Module, file: str) -> None:
@@ -123,6 +130,35 @@ class ActorEncoderHead(BaseFeaturesExtractor):
         return self.features(observations)[1]
 
 
+class AuxiliaryStreamExtractor(BaseFeaturesExtractor):
+    """Two encoders of one class side by side (``DrQPolicy(auxiliary_encoder=True)``): the critic's stream,
+    trained by the critic loss as DrQ's encoder is, and an auxiliary stream, trained by the auxiliary losses
+    alone (the critic's gradient stops at it). The features are ``[critic stream, auxiliary stream]``: the Q
+    heads and the actor read both.
+
+    Paper: https://arxiv.org/abs/2306.06799 (and, for representation learning decoupled from RL,
+    https://arxiv.org/abs/2009.08319)
+
+    :param critic_stream: the critic's encoder.
+    :param auxiliary_stream: the encoder of the auxiliary losses (same observation space).
+    """
+
+    def __init__(self, critic_stream: BaseFeaturesExtractor, auxiliary_stream: BaseFeaturesExtractor):
+        super().__init__(
+            critic_stream._observation_space, critic_stream.features_dim + auxiliary_stream.features_dim
+        )
+        self.critic_stream = critic_stream
+        self.auxiliary_stream = auxiliary_stream
+
+    @property
+    def critic_dim(self) -> int:
+        """The number of leading feature columns that the critic's stream gives."""
+        return self.critic_stream.features_dim
+
+    def forward(self, observations: PyTorchObs) -> th.Tensor:
+        return th.cat([self.critic_stream(observations), self.auxiliary_stream(observations)], dim=1)
+
+
 class DrQPolicy(PointCloudPolicy):
     """Actor-critic policy with DrQ's gradient routing (see the module docstring).
 
@@ -174,6 +210,12 @@ class DrQPolicy(PointCloudPolicy):
         DrQ's actor has: its own Linear + LayerNorm on the shared encoder's detached trunk, trained by the
         actor loss, so that the actor no longer reads the critic's features (issue 44; default ``False``:
         the paper's shared features).
+    :param auxiliary_encoder: give the auxiliary losses an encoder of their own
+        (:class:`AuxiliaryStreamExtractor`): a second encoder of the same class, trained by them alone, beside
+        the critic's, which the critic loss trains as DrQ's; the Q heads and the actor read both (issue 44:
+        the latent prediction alone keeps ball_in_cup's velocities, the critic's gradient what a one-step
+        task needs). Needs an auxiliary loss; ``encoder_critic_grad_scale`` then scales the critic's stream.
+        Default ``False``: one encoder.
     :param kwargs: the other parameters are those of :class:`~sb3_pointcloud.common.policies.PointCloudPolicy`
         (there is no ``share_features_extractor``: the encoder is always shared, DrQ-style).
     """
@@ -208,6 +250,7 @@ class DrQPolicy(PointCloudPolicy):
         actor_encoder_head: bool = False,
         inverse_dynamics_coef: float = 0.0,
         reward_prediction_coef: float = 0.0,
+        auxiliary_encoder: bool = False,
     ):
         coefs = {
             "self_predictive_coef": self_predictive_coef,
@@ -228,6 +271,21 @@ class DrQPolicy(PointCloudPolicy):
                 f"one of {', '.join(coefs)} > 0, or freeze it with encoder_lr_scale=0"
             )
         self.encoder_critic_grad_scale = float(encoder_critic_grad_scale)
+        self.auxiliary_encoder = bool(auxiliary_encoder)
+        if self.auxiliary_encoder:
+            if not any(coef > 0 for coef in coefs.values()):
+                raise ValueError(
+                    "auxiliary_encoder=True needs an auxiliary loss to train it: set one of "
+                    f"{', '.join(coefs)} > 0"
+                )
+            for name, value in (
+                ("actor_encoder_head", actor_encoder_head),
+                ("encoder_weights", encoder_weights),
+            ):
+                if value:
+                    raise ValueError(
+                        f"auxiliary_encoder=True does not combine with {name} (one encoder each)"
+                    )
         self.predictor_hidden = int(predictor_hidden)
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
@@ -272,8 +330,15 @@ class DrQPolicy(PointCloudPolicy):
             actor_encoder_head=self.actor_encoder_head,
             inverse_dynamics_coef=self.inverse_dynamics_coef,
             reward_prediction_coef=self.reward_prediction_coef,
+            auxiliary_encoder=self.auxiliary_encoder,
         )
         return data
+
+    def make_features_extractor(self) -> BaseFeaturesExtractor:
+        """The critic's encoder: SB3's, or with ``auxiliary_encoder`` two of them side by side."""
+        if not self.auxiliary_encoder:
+            return super().make_features_extractor()
+        return AuxiliaryStreamExtractor(super().make_features_extractor(), super().make_features_extractor())
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.critic = self.make_critic(features_extractor=None)
@@ -286,9 +351,10 @@ class DrQPolicy(PointCloudPolicy):
             self.actor.apply(orthogonal_init)
         if self.encoder_weights is not None:
             load_encoder_weights(self.critic.features_extractor, self.encoder_weights)
-        # The auxiliary models are trained with the Q heads, by the critic optimizer
+        # The auxiliary models are trained with the Q heads, by the critic optimizer, on the auxiliary
+        # features
         features_dim, action_dim = (
-            self.critic.features_extractor.features_dim,
+            self.auxiliary_features(th.zeros(1, self.critic.features_extractor.features_dim)).shape[1],
             get_action_dim(self.action_space),
         )
         self.latent_predictor: nn.Module | None = None
@@ -299,9 +365,8 @@ class DrQPolicy(PointCloudPolicy):
             self.inverse_model = self.auxiliary_mlp(2 * features_dim, action_dim)
         self.reward_model: nn.Module | None = None
         if self.reward_prediction_coef > 0:  # (f(s_t), a_t) -> r_t
-            q_head = create_mlp(
-                features_dim + action_dim, 1, self.critic_kwargs["net_arch"], self.activation_fn
-            )
+            q_arch = cast(list[int], self.critic_kwargs["net_arch"])
+            q_head = create_mlp(features_dim + action_dim, 1, q_arch, self.activation_fn)
             self.reward_model = nn.Sequential(*q_head).to(self.device)
         self.actor.optimizer = self.optimizer_class(
             self.actor_head_parameters(),
@@ -384,6 +449,27 @@ class DrQPolicy(PointCloudPolicy):
             return features, features
         check_finite_observation(obs, "the policy (DrQ's actor)")
         return extractor.features(preprocess_obs(obs, self.observation_space, self.normalize_images))
+
+    def auxiliary_features(self, features: th.Tensor) -> th.Tensor:
+        """The columns of the encoder's ``features`` that the auxiliary losses train and predict: all of them,
+        or with ``auxiliary_encoder`` the auxiliary stream's."""
+        encoder = self.critic.features_extractor
+        if isinstance(encoder, AuxiliaryStreamExtractor):
+            return features[:, encoder.critic_dim :]
+        return features
+
+    def q_input_features(self, features: th.Tensor) -> th.Tensor:
+        """``features`` as the critic loss's Q heads take them: the critic's gradient into the encoder times
+        ``encoder_critic_grad_scale``, and with ``auxiliary_encoder`` none into the auxiliary stream."""
+        encoder = self.critic.features_extractor
+        if not isinstance(encoder, AuxiliaryStreamExtractor):
+            return scale_gradient(features, self.encoder_critic_grad_scale)
+        critic_part, auxiliary_part = features.split(
+            [encoder.critic_dim, features.shape[1] - encoder.critic_dim], 1
+        )
+        return th.cat(
+            [scale_gradient(critic_part, self.encoder_critic_grad_scale), auxiliary_part.detach()], dim=1
+        )
 
     def predict_next_features(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """The latent predictor's guess of the target encoder's features of the next observation."""
