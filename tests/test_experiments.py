@@ -185,6 +185,23 @@ def test_failed_run_leaves_no_marker_and_reuse(tmp_path, zoo_dir):
     assert status["reused"] == ["Fast SAC seed 0"] and status["ran"] == []
 
 
+def test_a_run_made_with_other_zoo_hyperparameters_is_not_reused_and_is_named(tmp_path, zoo_dir):
+    """The agent config is unchanged, its zoo entry is not (a new default): the old finished run is not
+    copied as if identical, and one kept in the output folder is named in the log."""
+    exp = fast_experiment()
+    exp.seeds = 1
+    run_experiment(exp, tmp_path / "a", jobs=1, zoo_dir=zoo_dir, log=lambda _: None)
+    (zoo_dir / "fast.yml").write_text(ZOO_YAML.replace("net_arch=[8]", "net_arch=[6]"))
+    status = run_experiment(
+        exp, tmp_path / "b", jobs=1, zoo_dir=zoo_dir, reuse=[tmp_path / "a"], log=lambda _: None
+    )
+    assert status["reused"] == [] and status["ran"] == ["Fast SAC seed 0"]
+    lines: list[str] = []
+    status = run_experiment(exp, tmp_path / "a", jobs=1, zoo_dir=zoo_dir, log=lines.append)
+    assert status["skipped"] == ["Fast SAC seed 0"]
+    assert any("Fast SAC seed 0 finished with other hyperparameters" in line for line in lines)
+
+
 def test_a_grid_run_in_parts_keeps_one_summary(tmp_path, zoo_dir):
     """``--agents A`` then ``--agents B`` into one folder: the second summary still shows A's runs, and an
     agent of the experiment with no run in the folder (C) is left out, as it was not asked for."""

@@ -305,14 +305,34 @@ def periodic_evaluations(path: str | os.PathLike) -> dict[str, np.ndarray] | Non
         return dict(timesteps=np.asarray(data["timesteps"]), mean=results.mean(1), std=results.std(1))
 
 
+def same_hyperparams(spec: RunSpec, config: dict[str, Any]) -> bool:
+    """Whether a run's stored ``config.json`` resolved the same hyperparameters as ``spec`` does now: the
+    agent config can be unchanged while its zoo entry changed (a new default). A config written before the
+    hyperparameters were stored counts as the same."""
+    if "hyperparams" not in config:
+        return True
+    hp, _, _ = agent_hyperparams(spec.agent, spec.zoo_dir)
+    return json.loads(json.dumps(hp, default=str)) == config["hyperparams"]
+
+
+def _stored_config(path: Path) -> dict[str, Any]:
+    file = path / "config.json"
+    return json.loads(file.read_text()) if file.exists() else {}
+
+
 def _reuse(spec: RunSpec, reuse_dirs: Sequence[str | os.PathLike]) -> bool:
-    """Copy a finished run with the same agent config and budget from another experiment's folder."""
+    """Copy a finished run with the same agent config, budget and resolved hyperparameters from another
+    experiment's folder."""
     for d in reuse_dirs:
         src = run_dir(d, spec.agent, spec.seed)
         if not is_done(src) or not (src / "config.json").exists():
             continue
-        cfg = json.loads((src / "config.json").read_text())
-        if cfg.get("agent") == spec.config()["agent"] and cfg.get("timesteps") == spec.timesteps:
+        cfg = _stored_config(src)
+        if (
+            cfg.get("agent") == spec.config()["agent"]
+            and cfg.get("timesteps") == spec.timesteps
+            and same_hyperparams(spec, cfg)
+        ):
             dst = Path(spec.path)
             if dst.exists():
                 shutil.rmtree(dst)
@@ -490,6 +510,11 @@ def run_experiment(
             done = read_done(spec.path)
             if done.get("timesteps") != spec.timesteps:
                 log(f"note: {name} finished with {done.get('timesteps')} steps (not {spec.timesteps}); kept")
+            if not same_hyperparams(spec, _stored_config(Path(spec.path))):
+                log(
+                    f"note: {name} finished with other hyperparameters than its zoo entry gives now (see its "
+                    "config.json); kept: delete its folder to train it again"
+                )
             status["skipped"].append(name)
         elif _reuse(spec, reuse):
             status["reused"].append(name)
