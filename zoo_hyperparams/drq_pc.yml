@@ -67,7 +67,7 @@ dmc-task: &dmc_task  # (anchor only) the DMC tasks: 3 stacked frames, the encode
   # Departure from the paper (issue 44, docs/experiments/planet100k.md): the point encoder learns from a one-step
   # latent prediction and a 0.1-weighted reward model, and the critic's gradient stops at it
   # (encoder_critic_grad_scale=0); trained by the critic, it lost the state (PlaNet-100k ball_in_cup 0-266,
-  # decoupled 940 / 842; reacher-easy 152 -> 690-794). The Reacher3D entries keep the paper's critic-trained
+  # decoupled 940 / 842; reacher-easy 152 -> 866 / 817). The Reacher3D entries keep the paper's critic-trained
   # encoder (their findings were measured with it; the main job is level either way: 2.32 vs 2.33 m).
   policy_kwargs: "dict(features_extractor_class='pointnet', features_extractor_kwargs=dict(features_dim=50, mlp_dims=[64, 128, 256]), net_arch=[1024, 1024], log_std_bounds=(-10.0, 2.0), self_predictive_coef=1.0, reward_prediction_coef=0.1, encoder_critic_grad_scale=0.0)"
 
