@@ -207,6 +207,16 @@ def projection_loss(features):
     return (features * weights.to(features.device, features.dtype)).sum()
 
 
+def filled_drq(kind: str, policy_kwargs: dict, updates: int = 8):
+    """A ``TINY`` DrQ point-cloud agent on ``make_env(kind)`` with ``policy_kwargs``, trained just past its
+    warm-up (``updates`` steps), so that its replay buffer can be sampled and its losses computed."""
+    from sb3_pointcloud.drq import DrQ
+
+    model = DrQ("PointCloudPolicy", make_env(kind), policy_kwargs=policy_kwargs, **TINY)
+    model.learn(TINY["learning_starts"] + updates)
+    return model
+
+
 def saved_and_loaded(model, tmp_path, module: str):
     """Save the box-env DrQ ``model`` under ``tmp_path``, load it, and check that ``model.policy.<module>``'s
     weights and the deterministic action come back as they were; returns the loaded model."""

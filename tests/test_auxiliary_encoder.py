@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 import torch as th
-from envs import TINY, RandomCloudEnv, make_env, saved_and_loaded
+from envs import TINY, RandomCloudEnv, filled_drq, make_env, saved_and_loaded
 
 from sb3_pointcloud.common.diagnostics import EncoderDiagnosticsCallback
 from sb3_pointcloud.drq import DrQ
@@ -17,9 +17,7 @@ KWARGS = dict(net_arch=[16], auxiliary_encoder=True, self_predictive_coef=1.0, p
 
 
 def filled(kind: str = "box", **policy_kwargs) -> DrQ:
-    model = DrQ("PointCloudPolicy", make_env(kind), policy_kwargs={**KWARGS, **policy_kwargs}, **TINY)
-    model.learn(TINY["learning_starts"] + 4)
-    return model
+    return filled_drq(kind, {**KWARGS, **policy_kwargs}, updates=4)
 
 
 def grads(module: th.nn.Module) -> float:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 import torch as th
-from envs import TINY, make_env
+from envs import TINY, filled_drq, make_env
 
 from sb3_pointcloud.drq import DrQ
 from sb3_pointcloud.drq.policies import scale_gradient
@@ -14,9 +14,7 @@ from sb3_pointcloud.drq.policies import scale_gradient
 
 def filled(**policy_kwargs) -> DrQ:
     kwargs = dict(net_arch=[16], self_predictive_coef=1.0, predictor_hidden=16, **policy_kwargs)
-    model = DrQ("PointCloudPolicy", make_env("box"), policy_kwargs=kwargs, **TINY)
-    model.learn(TINY["learning_starts"] + 4)
-    return model
+    return filled_drq("box", kwargs, updates=4)
 
 
 def critic_grads(model: DrQ, scale: float, obs_copies, actions) -> tuple[list[th.Tensor], list[th.Tensor]]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 import torch as th
-from envs import TINY, make_env, saved_and_loaded
+from envs import TINY, filled_drq, make_env, saved_and_loaded
 
 from sb3_pointcloud.drq import DrQ
 
@@ -14,9 +14,7 @@ KWARGS = dict(net_arch=[16], self_predictive_coef=1.0, predictor_hidden=32)
 
 
 def filled(kind: str = "box", **policy_kwargs) -> DrQ:
-    model = DrQ("PointCloudPolicy", make_env(kind), policy_kwargs={**KWARGS, **policy_kwargs}, **TINY)
-    model.learn(TINY["learning_starts"] + 8)
-    return model
+    return filled_drq(kind, {**KWARGS, **policy_kwargs})
 
 
 @pytest.mark.parametrize("kind", ["box", "dict"])

@@ -265,7 +265,8 @@ class DrQPolicy(PointCloudPolicy):
         self.reward_prediction_coef = float(reward_prediction_coef)
         if not 0 <= encoder_critic_grad_scale <= 1:
             raise ValueError(f"encoder_critic_grad_scale must be in [0, 1], got {encoder_critic_grad_scale}")
-        if encoder_critic_grad_scale == 0 and not any(coef > 0 for coef in coefs.values()):
+        has_auxiliary_loss = any(coef > 0 for coef in coefs.values())
+        if encoder_critic_grad_scale == 0 and not has_auxiliary_loss:
             raise ValueError(
                 "encoder_critic_grad_scale=0 leaves the encoder no gradient without an auxiliary loss: set "
                 f"one of {', '.join(coefs)} > 0, or freeze it with encoder_lr_scale=0"
@@ -273,7 +274,7 @@ class DrQPolicy(PointCloudPolicy):
         self.encoder_critic_grad_scale = float(encoder_critic_grad_scale)
         self.auxiliary_encoder = bool(auxiliary_encoder)
         if self.auxiliary_encoder:
-            if not any(coef > 0 for coef in coefs.values()):
+            if not has_auxiliary_loss:
                 raise ValueError(
                     "auxiliary_encoder=True needs an auxiliary loss to train it: set one of "
                     f"{', '.join(coefs)} > 0"

@@ -219,7 +219,7 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         _write_json(path / "config.json", config)
     else:
         folder, manifest = found
-        previous = json.loads((path / "config.json").read_text()) if (path / "config.json").exists() else {}
+        previous = _stored_config(path)
         resumed_from = [*previous.get("resumed_from", []), manifest["step"]]
         _write_json(path / "config.json", {**config, "resumed_from": resumed_from})
         RunCheckpoint.truncate_monitor(folder, path / MONITOR)
@@ -316,6 +316,7 @@ def same_hyperparams(spec: RunSpec, config: dict[str, Any]) -> bool:
 
 
 def _stored_config(path: Path) -> dict[str, Any]:
+    """A run folder's ``config.json`` (``{}`` where it has none)."""
     file = path / "config.json"
     return json.loads(file.read_text()) if file.exists() else {}
 
