@@ -21,6 +21,7 @@ import pytest
 from test_experiments import ZOO_YAML, fast_experiment
 from test_zoo import OPTIMIZE, postgres_url, zoo_dir  # noqa: F401 (fixtures)
 
+from sb3_pointcloud.common.checkpoints import checkpoint_dirs
 from sb3_pointcloud.experiments.__main__ import main
 from sb3_pointcloud.experiments.cluster import (
     JOBS_DIR,
@@ -293,9 +294,11 @@ def test_slurm_fault_tolerance_reacher3d(slurm, tmp_path, capsys):
             "the second job of SAC PointNet seed 1 to train",
             launcher=launcher,
         )
-        # ... once it has written a checkpoint, which the requeued job continues from
+        # ... once it has finished writing a checkpoint, which the requeued job continues from (a
+        # step_*.tmp folder, one being written, has its checkpoint.json before its files are synced and it
+        # is renamed: preempted then, the job has no checkpoint and rightly starts over)
         wait_for(
-            lambda: any((run / "checkpoints").glob("step_*/checkpoint.json")),
+            lambda: bool(checkpoint_dirs(run)),
             "a checkpoint of SAC PointNet seed 1",
             launcher=launcher,
         )
