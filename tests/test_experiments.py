@@ -202,6 +202,47 @@ def test_a_run_made_with_other_zoo_hyperparameters_is_not_reused_and_is_named(tm
     assert any("Fast SAC seed 0 finished with other hyperparameters" in line for line in lines)
 
 
+def test_a_run_of_hp_overrides_its_zoo_entry_now_holds_is_reused_and_reuse_only_trains_nothing(
+    tmp_path, zoo_dir
+):
+    """A run made with ``--hp`` values that became the zoo entry's default resolved the same hyperparameters:
+    it is reused; an override of the env (a setting, not a hyperparameter) is not. ``train=False``
+    (``--reuse-only``) gathers what it finds and trains nothing, naming the runs it did not find."""
+    exp = fast_experiment()
+    exp.seeds = 1
+    apply_overrides(exp, parse_assignments(["policy_kwargs={net_arch: [6]}"]), {})
+    run_experiment(exp, tmp_path / "a", jobs=1, zoo_dir=zoo_dir, log=lambda _: None)
+    (zoo_dir / "fast.yml").write_text(ZOO_YAML.replace("net_arch=[8]", "net_arch=[6]"))
+    new_default = fast_experiment()
+    new_default.seeds = 1
+    both = fast_experiment(new_default.agents[0], fast_agent("Other"))
+    lines: list[str] = []
+    status = run_experiment(
+        both, tmp_path / "b", zoo_dir=zoo_dir, reuse=[tmp_path / "a"], log=lines.append, train=False, seeds=1
+    )
+    assert status["reused"] == ["Fast SAC seed 0"] and status["ran"] == []
+    assert status["missing"] == ["Other seed 0"] and not run_dir(tmp_path / "b", both.agents[1], 0).exists()
+    assert any("Other seed 0" in line and "not trained" in line for line in lines)
+    # the same hyperparameters on another env setting are another run
+    other_env = fast_experiment()
+    apply_overrides(other_env, {"env_kwargs": {"g": 9.5}}, {})
+    status = run_experiment(
+        other_env,
+        tmp_path / "c",
+        zoo_dir=zoo_dir,
+        reuse=[tmp_path / "a"],
+        log=lambda _: None,
+        train=False,
+        seeds=1,
+    )
+    assert status["reused"] == [] and status["missing"] == ["Fast SAC seed 0"]
+    # the command line: nothing to gather, nothing trained
+    out = tmp_path / "d"
+    args = ["reacher3d", "--agents", "DrQ PointNet", "--seeds", "1", "--out", str(out), "--reuse-only"]
+    assert main(args) == 0
+    assert not (out / "drq-pointnet").exists()
+
+
 def test_a_grid_run_in_parts_keeps_one_summary(tmp_path, zoo_dir):
     """``--agents A`` then ``--agents B`` into one folder: the second summary still shows A's runs, and an
     agent of the experiment with no run in the folder (C) is left out, as it was not asked for."""

@@ -34,11 +34,11 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
     budgets |= {"ball_in_cup-catch": 25_000, "finger-spin": 50_000, "walker-walk": 50_000}
     assert {task_label(d, t): planet100k_budget(d, t) for d, t in PLANET_TASKS} == budgets
     assert sorted(EXP.extra["tasks"]) == sorted(budgets) == sorted(DRQ_PIXEL_100K)
-    # three agents per task, the paper-code preset, bf16 late fusion and one-hot at batch 128 on
+    # four agents per task, the paper-code preset, bf16 late fusion and one-hot at batch 128 on
     # cartpole-swingup, SAC (no augmentation) on ball_in_cup-catch, PointPatch ST
     # and the bf16 CNN on cheetah-run, one-hot with the walls cropped on reacher-easy; DrQ on the state on
     # every task
-    assert len(EXP.agents) == 4 * 6 + 7 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
+    assert len(EXP.agents) == 5 * 6 + 7 and EXP.eval_every == 0.1 and EXP.eval_episodes == 10
     for agent in EXP.agents:
         task = agent.label.split(" ")[0]
         hp, settings, source = agent_hyperparams(agent)
@@ -68,6 +68,8 @@ def test_three_agents_per_task_with_the_planet_budgets_and_shared_sizes():
             bf16 = "bf16" in agent.label
             assert hp["policy_kwargs"].get("mixed_precision") == ("bf16" if bf16 else None)
             assert not bf16 or task == "cheetah-run"
+            orthogonal = "DrQ init" in agent.label
+            assert hp["policy_kwargs"].get("weight_init") == ("orthogonal" if orthogonal else None)
         elif "PointPatch ST" in agent.label:
             assert task == "cheetah-run" and encoder == "pointpatch_st"
             kwargs = hp["policy_kwargs"]["features_extractor_kwargs"]
@@ -125,8 +127,8 @@ def test_tasks_and_agents_are_selected_by_name():
         "cheetah-run DrQ CNN RGB 3 frames",
         "reacher-easy DrQ CNN RGB 3 frames",
     ]
-    assert len(select_agents(EXP, "reacher-easy", None)) == 5  # + one-hot with the walls cropped, state
-    assert len(select_agents(EXP, "cartpole-swingup", None)) == 7  # + paper code, bf16 late fusion, batch 128
+    assert len(select_agents(EXP, "reacher-easy", None)) == 6  # + one-hot with the walls cropped, state
+    assert len(select_agents(EXP, "cartpole-swingup", None)) == 8  # + paper code, bf16 late fusion, batch 128
     with pytest.raises(ValueError, match="no task"):
         select_agents(EXP, "cheetah-walk", None)
 
@@ -196,8 +198,8 @@ def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_
     random = {"cheetah-run": 11.0, "cartpole-swingup": 113.0}
     text = table(results, random)
     assert text.splitlines()[0].split(" | ")[-3] == "DrQ PointPatch ST 3 frames"
-    assert "| cheetah-run | 129 ± 0 (1) | 50 ± 0 (1) | 210 ± 10 (2) | 240 ± 0 (1) |" in text
-    assert "| cartpole-swingup | 215 ± 0 (1) | - | - | - |" in text
+    assert "| cheetah-run | 129 ± 0 (1) | 50 ± 0 (1) | 210 ± 10 (2) | - | 240 ± 0 (1) |" in text
+    assert "| cartpole-swingup | 215 ± 0 (1) | - | - | - | - |" in text
     lines = goals(results, random)
     assert "cheetah-run: best temporal PointNet (DrQ PointPatch ST) 240 >= CNN 210: met" in lines
     assert "cheetah-run DrQ PointPatch ST 3 frames: 240 vs random 11: above the random level" in lines
@@ -256,3 +258,22 @@ def test_the_reacher_goal_is_checked_for_the_cropped_clouds_too(tmp_path):
 def test_every_plotted_agent_has_a_colour():
     extra = {name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents}
     assert {*PLANET100K_AGENTS, *extra, *PLANET100K_REFERENCE_AGENTS} <= set(AGENT_COLORS)
+
+
+def test_the_paper_finding_holds_one_hot_pointnet_against_each_cnn_on_reacher_and_ball_in_cup():
+    def run(value: float) -> dict:
+        return {"eval_return": value}
+
+    results = {
+        "ball_in_cup-catch": {
+            "DrQ PointNet one-hot 3 frames": [run(900), run(880)],
+            "DrQ CNN RGB 3 frames": [run(389)],
+            "DrQ CNN RGB DrQ init 3 frames": [run(950)],
+        },
+        "cheetah-run": {"DrQ PointNet one-hot 3 frames": [run(200)], "DrQ CNN RGB 3 frames": [run(300)]},
+    }
+    lines = goals(results, {"ball_in_cup-catch": 21.0, "cheetah-run": 11.0})
+    assert "ball_in_cup-catch: one-hot PointNet 890 >= CNN 389: met" in lines
+    assert "ball_in_cup-catch: one-hot PointNet 890 >= CNN DrQ init 950: not met" in lines
+    # cheetah-run is not a task of the finding
+    assert not any(line.startswith("cheetah-run: one-hot PointNet") for line in lines)

@@ -100,6 +100,12 @@ def main(argv: list[str] | None = None) -> int:
         "--reuse", action="append", default=[], help="copy identical finished runs from this folder"
     )
     parser.add_argument(
+        "--reuse-only",
+        action="store_true",
+        help="train nothing: gather the identical finished runs of the --reuse folders into --out (a results "
+        "folder assembled from other experiments') and list the runs none of them has",
+    )
+    parser.add_argument(
         "--zoo-dir", default=str(DEFAULT_ZOO_DIR), help="folder of the zoo hyperparameter files"
     )
     parser.add_argument(
@@ -234,6 +240,7 @@ def main(argv: list[str] | None = None) -> int:
                 first_seed=args.first_seed,
                 checkpoint_every=args.checkpoint_every,
                 diagnostics_every=args.diagnostics_every,
+                train=not args.reuse_only,
             )
         except refusals as error:
             print(f"error: {error}", file=sys.stderr)

@@ -108,7 +108,7 @@ TEMPORAL_AGENTS = ("DrQ PointNet late fusion", "DrQ PointPatch ST")
 
 
 def _agents_observing(obs_mode: str) -> tuple[str, ...]:
-    """The names of the three agents and the extra ones that observe ``obs_mode``."""
+    """The names of the four agents and the extra ones that observe ``obs_mode``."""
     return tuple(
         name
         for agents in (PLANET100K_AGENTS, *PLANET100K_EXTRA_AGENTS.values())
@@ -128,6 +128,7 @@ AGENT_COLORS = {
     "DrQ CNN RGB": "tab:red",
     "DrQ PointPatch ST": "tab:purple",
     "DrQ CNN RGB bf16": "tab:orange",
+    "DrQ CNN RGB DrQ init": "darkred",
     "DrQ PointNet one-hot walls cropped": "tab:cyan",
     "DrQ PointNet late fusion bf16": "tab:olive",
     "DrQ state": "tab:brown",
@@ -137,7 +138,7 @@ AGENT_COLORS = {
 
 
 def agent_names(results: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
-    """The three agents, then the extra ones (:data:`PLANET100K_EXTRA_AGENTS`) and the state reference
+    """The four agents, then the extra ones (:data:`PLANET100K_EXTRA_AGENTS`) and the state reference
     (:data:`PLANET100K_REFERENCE_AGENTS`) that have runs."""
     extra = [name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents]
     extra += list(PLANET100K_REFERENCE_AGENTS)
@@ -179,6 +180,13 @@ def goals(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str,
                 verdict = "met" if value >= drq - std else "not met"
                 name = agent.replace("DrQ PointNet one-hot", "one-hot PointNet")
                 lines.append(f"{task}: {name} {value:.0f} >= DrQ pixels {drq:.0f} - {std:.0f}: {verdict}")
+        point = mean(task, "DrQ PointNet one-hot")
+        for cnn_name in CNN_AGENTS:  # the paper's finding at these sizes: point clouds >= images here
+            cnn = mean(task, cnn_name)
+            if point is not None and cnn is not None:
+                verdict = "met" if point >= cnn else "not met"
+                versus = cnn_name.replace("DrQ CNN RGB", "CNN")
+                lines.append(f"{task}: one-hot PointNet {point:.0f} >= {versus} {cnn:.0f}: {verdict}")
     temporal = {name: mean("cheetah-run", name) for name in TEMPORAL_AGENTS}
     ran = {name: value for name, value in temporal.items() if value is not None}
     best = max(ran, key=lambda name: ran[name]) if ran else None

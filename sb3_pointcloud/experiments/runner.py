@@ -315,6 +315,37 @@ def same_hyperparams(spec: RunSpec, config: dict[str, Any]) -> bool:
     return json.loads(json.dumps(hp, default=str)) == config["hyperparams"]
 
 
+#: Override keys that reach a run's settings (env, wrapper, budget:
+#: :func:`~sb3_pointcloud.experiments.hyperparams.preprocess`), not the model's hyperparameters
+SETTING_KEYS = frozenset({"n_timesteps", "env_kwargs", "env_wrapper", "frame_stack", "n_envs", "normalize"})
+
+
+def same_run(spec: RunSpec, config: dict[str, Any]) -> bool:
+    """Whether a stored run's ``config.json`` is the run ``spec`` describes: the same budget and resolved
+    hyperparameters (:func:`same_hyperparams`), and the same agent config, or one that differs only in
+    overrides of model hyperparameters (e.g. a run of ``--hp`` values that its zoo entry now holds, as
+    the stored hyperparameters show)."""
+    agent, stored = spec.config()["agent"], config.get("agent")
+    if not isinstance(stored, dict) or config.get("timesteps") != spec.timesteps:
+        return False
+    if not same_hyperparams(spec, config):
+        return False
+    if stored == agent:
+        return True
+    if "hyperparams" not in config:  # written before the resolved hyperparameters were stored
+        return False
+
+    def without_overrides(a: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in a.items() if k != "overrides"}
+
+    def setting_overrides(a: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in (a.get("overrides") or {}).items() if k in SETTING_KEYS}
+
+    return without_overrides(stored) == without_overrides(agent) and setting_overrides(
+        stored
+    ) == setting_overrides(agent)
+
+
 def _stored_config(path: Path) -> dict[str, Any]:
     """A run folder's ``config.json`` (``{}`` where it has none)."""
     file = path / "config.json"
@@ -328,12 +359,7 @@ def _reuse(spec: RunSpec, reuse_dirs: Sequence[str | os.PathLike]) -> bool:
         src = run_dir(d, spec.agent, spec.seed)
         if not is_done(src) or not (src / "config.json").exists():
             continue
-        cfg = _stored_config(src)
-        if (
-            cfg.get("agent") == spec.config()["agent"]
-            and cfg.get("timesteps") == spec.timesteps
-            and same_hyperparams(spec, cfg)
-        ):
+        if same_run(spec, _stored_config(src)):
             dst = Path(spec.path)
             if dst.exists():
                 shutil.rmtree(dst)
@@ -466,6 +492,7 @@ def run_experiment(
     first_seed: int = 0,
     checkpoint_every: int | None = None,
     diagnostics_every: int = 0,
+    train: bool = True,
 ) -> dict[str, Any]:
     """Run (or resume) every agent x seed of ``exp`` and write the learning curves and summary.
 
@@ -491,7 +518,10 @@ def run_experiment(
     :param checkpoint_every: agent steps between the checkpoints of each run (default: a tenth of its
         budget; 0: none). A partial run with a checkpoint continues from it (:func:`execute`).
     :param diagnostics_every: gradient updates between the encoder diagnostics of each run (0: none).
-    :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "summary": ...}``.
+    :param train: ``False``: train nothing, only gather the finished and reused runs into ``out`` (a
+        results folder assembled from other experiments' runs); the runs neither has are listed as missing.
+    :return: ``{"ran": [...], "skipped": [...], "reused": [...], "failed": [...], "missing": [...],
+        "summary": ...}``.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -503,7 +533,7 @@ def run_experiment(
     specs = plan_runs(
         exp, out, seeds, timesteps, zoo_dir, threads, device, first_seed, checkpoint_every, diagnostics_every
     )
-    status: dict[str, list[str]] = {"ran": [], "skipped": [], "reused": [], "failed": []}
+    status: dict[str, list[str]] = {"ran": [], "skipped": [], "reused": [], "failed": [], "missing": []}
     todo = []
     for spec in specs:
         name = run_name(spec)
@@ -519,8 +549,12 @@ def run_experiment(
             status["skipped"].append(name)
         elif _reuse(spec, reuse):
             status["reused"].append(name)
+        elif not train:
+            status["missing"].append(name)
         else:
             todo.append(spec)
+    if status["missing"]:
+        log(f"not trained (train=False), in no --reuse folder: {', '.join(status['missing'])}")
     log(
         f"[{exp.name}] {len(todo)} runs to do, {len(status['skipped'])} done, "
         f"{len(status['reused'])} reused; {threads} torch thread(s) per run"

@@ -31,14 +31,17 @@ from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 PLANET100K_SIM_STEPS = 100_000
 PLANET100K_EVAL_EVERY = 0.1
 PLANET100K_EVAL_EPISODES = 10
-#: The three agents of the PlaNet-100k experiment (3 frames each): the paper's one-hot stacking, the best
-#: temporal encoder of the MovingReacher3D grid (late fusion) and DrQ's own RGB CNN
+#: The four agents of the PlaNet-100k experiment (3 frames each): the paper's one-hot stacking, the best
+#: temporal encoder of the MovingReacher3D grid (late fusion) and DrQ's own RGB CNN, with PyTorch's init
+#: (the first runs) and with DrQ's orthogonal init (issue 44: at init its features vary 40x more across
+#: states, so the CNN with PyTorch's init is weaker than DrQ's)
 PLANET100K_AGENTS = {
     "DrQ PointNet one-hot": ("pointcloud", "pointnet"),
     "DrQ PointNet late fusion": ("pointcloud", "pointnet_late"),
     "DrQ CNN RGB": ("rgb", None),
+    "DrQ CNN RGB DrQ init": ("rgb", None),
 }
-#: Beyond the three: on cheetah-run, the task of the paper's open problem, the spatio-temporal point-patch
+#: Beyond the four: on cheetah-run, the task of the paper's open problem, the spatio-temporal point-patch
 #: transformer (issue 25), at the temporal experiments' CPU sizes (:data:`TEMPORAL_ENCODER_KWARGS`), and the
 #: CNN in bf16 (2.2x faster on a CPU with bf16 units; its learning against the fp32 CNN's is what it tests);
 #: on reacher-easy, one-hot PointNet with the arena walls cropped (``ARENA_CROPS``: under the paper's ground
@@ -64,9 +67,10 @@ PLANET100K_EXTRA_AGENTS: dict[tuple[str, str], dict[str, tuple[str, str | None]]
 #: augmentation, the same heads / batch / buffer / RL settings, an MLP instead of an encoder). Where it learns
 #: and the point agents do not, the RL settings are not what fails, the observation or its encoder is.
 PLANET100K_REFERENCE_AGENTS: dict[str, tuple[str, str | None]] = {"DrQ state": ("state", None)}
-#: Overrides of an extra agent beyond its encoder's sizes
+#: Overrides of an agent beyond its encoder's sizes
 PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
     "DrQ CNN RGB bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
+    "DrQ CNN RGB DrQ init": {"policy_kwargs": {"weight_init": "orthogonal"}},
     "DrQ PointNet late fusion bf16": {"policy_kwargs": {"mixed_precision": "bf16"}},
     "DrQ PointNet one-hot batch 128": {"batch_size": 128},
     "SAC PointNet one-hot": augmentation_override(False),
@@ -75,7 +79,7 @@ PLANET100K_EXTRA_OVERRIDES: dict[str, dict[str, Any]] = {
 PLANET100K_EXTRA_ENV_KWARGS: dict[str, dict[str, Any]] = {
     "DrQ PointNet one-hot walls cropped": {"crop": [list(c) for c in ARENA_CROPS["reacher"]]},
 }
-#: CPU sizes shared by the three agents (the multi-step experiment's: batch 32, K = M = 1, 256 x 256 heads,
+#: CPU sizes shared by the agents (the multi-step experiment's: batch 32, K = M = 1, 256 x 256 heads,
 #: PointNet [32, 64, 128]; the CNN keeps DrQ's encoder); the buffer holds the whole 100k-step run
 PLANET100K_CPU_OVERRIDES: dict[str, Any] = {
     k: v for k, v in MULTISTEP_CPU_OVERRIDES.items() if k != "buffer_size"
@@ -115,7 +119,8 @@ def split_task_label(label: str) -> tuple[str, str]:
 
 
 def _planet100k_agents() -> list[AgentConfig]:
-    """Every PlaNet task x the three agents, labelled ``"<domain>-<task> <agent> 3 frames"``."""
+    """Every PlaNet task x the four agents, the extra ones and the reference, labelled
+    ``"<domain>-<task> <agent> 3 frames"``."""
     agents = []
     for domain, task in PLANET_ACTION_REPEAT:
         budget = planet100k_budget(domain, task)
