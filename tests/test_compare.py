@@ -12,15 +12,25 @@ from sb3_pointcloud.experiments.compare import Row, differing_overrides, load_ro
 
 
 def write_run(
-    folder, seed, distance, label="DrQ PointNet", timesteps=100, overrides=None, wall_s=60.0, env_kwargs=None
+    folder,
+    seed,
+    distance,
+    label="DrQ PointNet",
+    timesteps=100,
+    overrides=None,
+    wall_s=60.0,
+    env_kwargs=None,
+    hyperparams=None,
 ):
     run = folder / "drq-pointnet" / f"seed_{seed}"
     run.mkdir(parents=True)
     done = dict(label=label, seed=seed, timesteps=timesteps, wall_s=wall_s, eval_distance=distance)
     (run / "done.json").write_text(json.dumps(done))
-    config = dict(
+    config: dict = dict(
         agent=dict(label=label, overrides=overrides or {"batch_size": 32}, env_kwargs=env_kwargs or {})
     )
+    if hyperparams is not None:
+        config["hyperparams"] = hyperparams
     (run / "config.json").write_text(json.dumps(config))
 
 
@@ -149,3 +159,24 @@ def test_mean_of_the_last_evaluations(tmp_path, capsys):
     (folder / "drq-pointnet" / "seed_1" / "evaluations.npz").unlink()
     with pytest.raises(FileNotFoundError, match=r"evaluations\.npz"):
         row.values("eval_return_last_2")
+
+
+def test_where_every_config_holds_its_resolved_hyperparameters_those_are_compared(tmp_path):
+    """A zoo default changed between two rows (same overrides, other resolved values), and one row's seeds
+    reached the same values by ``--hp`` and by the zoo entry: what differs is what was resolved."""
+    before = {"batch_size": 32, "policy_kwargs": {"net_arch": [256]}}
+    after = {"batch_size": 32, "policy_kwargs": {"net_arch": [256], "self_predictive_coef": 1.0}}
+    write_run(tmp_path / "before", 0, 1.0, hyperparams=before)
+    write_run(
+        tmp_path / "after", 0, 2.0, hyperparams=after, overrides={"policy_kwargs": after["policy_kwargs"]}
+    )
+    write_run(tmp_path / "after", 1, 2.0, hyperparams=after)  # the zoo entry's default, no override
+    rows = [load_row("before", tmp_path / "before"), load_row("after", tmp_path / "after")]
+    assert rows[1].mixed_overrides and not rows[1].mixed_hyperparams
+    assert differing_overrides(rows) == ["-", "policy_kwargs.self_predictive_coef=1.0"]
+    # a row whose config predates the stored hyperparameters: the overrides are compared, for every row
+    write_run(tmp_path / "old", 0, 1.0)
+    rows.append(load_row("old", tmp_path / "old"))
+    assert rows[2].hyperparams is None
+    cell = differing_overrides(rows)[1]
+    assert "policy_kwargs.net_arch=[256]" in cell and cell.endswith("(the seeds' overrides differ)")

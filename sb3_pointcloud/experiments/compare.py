@@ -42,6 +42,11 @@ class Row:
     overrides: dict[str, Any] = field(default_factory=dict)
     #: whether the seeds were run with different overrides (then :attr:`overrides` is the first seed's)
     mixed_overrides: bool = False
+    #: the first seed's resolved hyperparameters (``config.json``'s ``hyperparams``) with its env kwargs,
+    #: ``None`` where a seed's config predates them
+    hyperparams: dict[str, Any] | None = None
+    #: whether the seeds resolved different hyperparameters or env kwargs
+    mixed_hyperparams: bool = False
 
     def values(self, metric: str) -> list[float]:
         last = re.fullmatch(r"eval_return_last_(\d+)", metric)
@@ -97,15 +102,18 @@ def load_row(name: str, folder: str | Path) -> Row:
     paths = sorted(folder.rglob(DONE))
     if not paths:
         raise FileNotFoundError(f"{name!r}: no finished run ({DONE}) under {folder}")
-    results, overrides = [], []
+    results, overrides, resolved = [], [], []
     for path in paths:
         results.append({**_read_json(path), "path": str(path.parent)})
-        config = path.with_name("config.json")
-        agent = _read_json(config).get("agent", {}) if config.exists() else {}
+        config_path = path.with_name("config.json")
+        config = _read_json(config_path) if config_path.exists() else {}
+        agent = config.get("agent", {})
         # the env kwargs (e.g. --env-kwargs) count as overrides too: ``env_kwargs.<key>``
         agent_overrides = agent.get("overrides", {})
         env_kwargs = {**agent_overrides.get("env_kwargs", {}), **agent.get("env_kwargs", {})}
         overrides.append({**agent_overrides, "env_kwargs": env_kwargs})
+        hyperparams = config.get("hyperparams")
+        resolved.append(None if hyperparams is None else {**hyperparams, "env_kwargs": env_kwargs})
     kinds = {(r.get("label"), r.get("timesteps")) for r in results}
     if len(kinds) > 1:
         listed = "; ".join(f"{label} at {steps} steps" for label, steps in sorted(kinds, key=str))
@@ -113,7 +121,15 @@ def load_row(name: str, folder: str | Path) -> Row:
     seeds = [r.get("seed") for r in results]
     if len(set(seeds)) < len(seeds):
         raise ValueError(f"{name!r}: a seed appears twice under {folder} ({sorted(seeds, key=str)})")
-    return Row(name, folder, results, overrides[0], any(o != overrides[0] for o in overrides))
+    return Row(
+        name,
+        folder,
+        results,
+        overrides[0],
+        any(o != overrides[0] for o in overrides),
+        resolved[0] if all(r is not None for r in resolved) else None,
+        any(r != resolved[0] for r in resolved),
+    )
 
 
 def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -127,14 +143,23 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def differing_overrides(rows: Sequence[Row]) -> list[str]:
-    """Per row, its overrides that differ from the first row's, as ``key=value`` (``"-"`` where none)."""
-    base = _flat(rows[0].overrides)
+    """Per row, what differs from the first row, as ``key=value`` (``"-"`` where nothing does): the resolved
+    hyperparameters and env kwargs where every row's configs hold them (a zoo default changed between the
+    rows, or the same values reached by ``--hp`` and by the zoo entry, show as what they are), else the
+    agents' overrides."""
+    resolved = all(row.hyperparams is not None for row in rows)
+
+    def settings(row: Row) -> dict[str, Any]:
+        return _flat(row.hyperparams if resolved and row.hyperparams is not None else row.overrides)
+
+    base = settings(rows[0])
     cells = []
     for row in rows:
-        flat = _flat(row.overrides)
+        flat = settings(row)
         keys = sorted(k for k in set(flat) | set(base) if flat.get(k) != base.get(k))
         cell = ", ".join(f"{k}={flat.get(k, '(default)')}" for k in keys) or "-"
-        cells.append(cell + (" (the seeds' overrides differ)" if row.mixed_overrides else ""))
+        mixed = row.mixed_hyperparams if resolved else row.mixed_overrides
+        cells.append(cell + (" (the seeds' overrides differ)" if mixed else ""))
     return cells
 
 
