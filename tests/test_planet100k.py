@@ -198,8 +198,8 @@ def test_the_table_and_goals_take_the_best_temporal_encoder_against_the_cnn(tmp_
     random = {"cheetah-run": 11.0, "cartpole-swingup": 113.0}
     text = table(results, random)
     assert text.splitlines()[0].split(" | ")[-3] == "DrQ PointPatch ST 3 frames"
-    assert "| cheetah-run | 129 ± 0 (1) | 50 ± 0 (1) | 210 ± 10 (2) | - | 240 ± 0 (1) |" in text
-    assert "| cartpole-swingup | 215 ± 0 (1) | - | - | - | - |" in text
+    assert "| cheetah-run | 129 ± 0 (1) | 50 ± 0 (1) | 210 ± 10 (2) | 240 ± 0 (1) |" in text
+    assert "| cartpole-swingup | 215 ± 0 (1) | - | - | - |" in text
     lines = goals(results, random)
     assert "cheetah-run: best temporal PointNet (DrQ PointPatch ST) 240 >= CNN 210: met" in lines
     assert "cheetah-run DrQ PointPatch ST 3 frames: 240 vs random 11: above the random level" in lines
@@ -275,5 +275,6 @@ def test_the_paper_finding_holds_one_hot_pointnet_against_each_cnn_on_reacher_an
     lines = goals(results, {"ball_in_cup-catch": 21.0, "cheetah-run": 11.0})
     assert "ball_in_cup-catch: one-hot PointNet 890 >= CNN 389: met" in lines
     assert "ball_in_cup-catch: one-hot PointNet 890 >= CNN DrQ init 950: not met" in lines
+    assert "DrQ CNN RGB DrQ init 3 frames" in table(results, {"ball_in_cup-catch": 21.0, "cheetah-run": 11.0})
     # cheetah-run is not a task of the finding
     assert not any(line.startswith("cheetah-run: one-hot PointNet") for line in lines)

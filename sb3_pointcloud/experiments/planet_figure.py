@@ -137,13 +137,20 @@ AGENT_COLORS = {
 }
 
 
+#: The columns of the first grid, shown on every task ("-" where it has no run); every other agent is shown
+#: where it ran
+FIRST_GRID_AGENTS = ("DrQ PointNet one-hot", "DrQ PointNet late fusion", "DrQ CNN RGB")
+
+
 def agent_names(results: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
-    """The four agents, then the extra ones (:data:`PLANET100K_EXTRA_AGENTS`) and the state reference
-    (:data:`PLANET100K_REFERENCE_AGENTS`) that have runs."""
-    extra = [name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents]
-    extra += list(PLANET100K_REFERENCE_AGENTS)
+    """The first grid's agents (:data:`FIRST_GRID_AGENTS`), then the other agents, the extra ones
+    (:data:`PLANET100K_EXTRA_AGENTS`) and the state reference (:data:`PLANET100K_REFERENCE_AGENTS`) that
+    have runs."""
+    others = [name for name in PLANET100K_AGENTS if name not in FIRST_GRID_AGENTS]
+    others += [name for agents in PLANET100K_EXTRA_AGENTS.values() for name in agents]
+    others += list(PLANET100K_REFERENCE_AGENTS)
     ran = {agent for by_agent in results.values() for agent in by_agent}
-    return [*PLANET100K_AGENTS, *(name for name in extra if f"{name} 3 frames" in ran)]
+    return [*FIRST_GRID_AGENTS, *(name for name in others if f"{name} 3 frames" in ran)]
 
 
 def table(results: dict[str, dict[str, list[dict[str, Any]]]], random: dict[str, float]) -> str:
