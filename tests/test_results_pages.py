@@ -50,7 +50,7 @@ SOURCES = {
     "3D augmentation helps PointNet": ["augmentation_summary.md"],
     "Sparse conv behaves": ["augmentation_summary.md"],
     "One-hot frame stacking": ["temporal_10k_summary.md"],
-    "DMC: point clouds": ["planet100k_table.md"],
+    "DMC: point clouds": ["planet100k_table.md", "planet100k_default_runs/planet100k_table.md"],
 }
 
 
@@ -65,18 +65,27 @@ def test_every_number_of_a_finding_is_in_its_committed_summary(finding):
     assert not missing, f"{finding}: {missing} not in {SOURCES[finding]}"
 
 
-def test_the_planet100k_table_is_what_its_script_makes_of_the_committed_runs():
+@pytest.mark.parametrize(
+    "marker, folder, committed",
+    [
+        # the first grid ("before" issue 44's DMC default), its table copied beside the folder
+        ("planet100k-table", "planet100k_runs", "planet100k_table.md"),
+        # the runs of the new default and the unchanged agents, gathered by --reuse-only
+        ("planet100k-default-table", "planet100k_default_runs", "planet100k_default_runs/planet100k_table.md"),
+    ],
+)
+def test_the_planet100k_table_is_what_its_script_makes_of_the_committed_runs(marker, folder, committed):
     from sb3_pointcloud.experiments.planet_figure import collect, goals, random_returns, table
 
-    runs = RESULTS / "planet100k_runs"
+    runs = RESULTS / folder
     results = collect(runs)
     random = random_returns(sorted(results), runs)  # cached in the folder: no env is run
     made = "\n".join([table(results, random), "", *(f"- {line}" for line in goals(results, random))])
     page = (DOCS / "experiments" / "planet100k.md").read_text()
-    block = re.search(r"<!-- planet100k-table:[^\n]*-->\n(.*?)\n<!-- /planet100k-table -->", page, re.DOTALL)
-    assert block, "the planet100k page has no table block"
+    block = re.search(rf"<!-- {marker}:[^\n]*-->\n(.*?)\n<!-- /{marker} -->", page, re.DOTALL)
+    assert block, f"the planet100k page has no {marker} block"
     assert block.group(1).strip() == made.strip()
-    assert (RESULTS / "planet100k_table.md").read_text().strip() == made.strip()
+    assert (RESULTS / committed).read_text().strip() == made.strip()
 
 
 def test_every_figure_and_page_a_page_links_exists():
