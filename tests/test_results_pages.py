@@ -71,7 +71,11 @@ def test_every_number_of_a_finding_is_in_its_committed_summary(finding):
         # the first grid ("before" issue 44's DMC default), its table copied beside the folder
         ("planet100k-table", "planet100k_runs", "planet100k_table.md"),
         # the runs of the new default and the unchanged agents, gathered by --reuse-only
-        ("planet100k-default-table", "planet100k_default_runs", "planet100k_default_runs/planet100k_table.md"),
+        (
+            "planet100k-default-table",
+            "planet100k_default_runs",
+            "planet100k_default_runs/planet100k_table.md",
+        ),
     ],
 )
 def test_the_planet100k_table_is_what_its_script_makes_of_the_committed_runs(marker, folder, committed):
