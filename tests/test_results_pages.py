@@ -49,7 +49,7 @@ SOURCES = {
     "RGB-D helps": ["reacher3d_summary.md"],
     "3D augmentation helps PointNet": ["augmentation_summary.md"],
     "Sparse conv behaves": ["augmentation_summary.md"],
-    "One-hot frame stacking": ["temporal_10k_summary.md"],
+    "One-hot frame stacking": ["temporal_10k_summary.md", "temporal_restated_summary.md"],
     "DMC: point clouds": ["planet100k_table.md", "planet100k_default_runs/planet100k_table.md"],
 }
 
