@@ -154,6 +154,7 @@ RESTATED_AGENTS = (
     "DrQ PointNet keypoints 2 frames",
     "DrQ state 2 frames",
     "Reacher3D DrQ PointPatch ST",
+    "Reacher3D DrQ PointNet keypoints",
     "DrQ PointNet",
     "Reacher3D DrQ state",
 )
