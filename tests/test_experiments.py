@@ -17,7 +17,12 @@ from sb3_pointcloud.experiments import (
 )
 from sb3_pointcloud.experiments.__main__ import main
 from sb3_pointcloud.experiments.configs import apply_overrides, parse_assignments
-from sb3_pointcloud.experiments.hyperparams import agent_hyperparams, merge_overrides
+from sb3_pointcloud.experiments.hyperparams import (
+    SETTING_KEYS,
+    agent_hyperparams,
+    merge_overrides,
+    preprocess,
+)
 from sb3_pointcloud.experiments.runner import DONE, MONITOR, execute, plan_runs, run_dir, slug
 
 ZOO_YAML = """
@@ -58,6 +63,15 @@ def fast_experiment(*agents: AgentConfig) -> ExperimentConfig:
         smoothing=1,
         eval_episodes=1,
     )
+
+
+def test_the_setting_keys_are_what_preprocess_takes_out_of_the_hyperparameters():
+    """``SETTING_KEYS`` (what ``--reuse`` treats as the env's settings) is the set ``preprocess`` removes."""
+    entry = dict(
+        n_timesteps=10, env_kwargs={}, env_wrapper=None, frame_stack=2, n_envs=1, normalize=False, gamma=0.9
+    )
+    hp, _ = preprocess(entry)
+    assert set(entry) - set(hp) == SETTING_KEYS and hp == {"gamma": 0.9}
 
 
 def test_zoo_hyperparams(zoo_dir):

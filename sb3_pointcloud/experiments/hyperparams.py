@@ -85,6 +85,11 @@ def merge_overrides(hyperparams: dict[str, Any], overrides: dict[str, Any]) -> d
     return out
 
 
+#: The zoo-entry keys that :func:`preprocess` takes out of the model's hyperparameters: run settings (env,
+#: wrapper, budget) or what the runner refuses or ignores
+SETTING_KEYS = frozenset({"n_timesteps", "env_kwargs", "env_wrapper", "frame_stack", "n_envs", "normalize"})
+
+
 def preprocess(hyperparams: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Split a zoo entry into model kwargs and run settings (``n_timesteps``, ``env_kwargs``,
     ``env_wrapper``, ``frame_stack``), converting strings as RL Zoo does."""

@@ -39,7 +39,7 @@ import numpy as np
 
 from sb3_pointcloud.common.checkpoints import default_checkpoint_every
 from sb3_pointcloud.common.reference_policies import ZERO_ACTION_REFERENCE, RandomPolicy, ZeroActionPolicy
-from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, agent_hyperparams
+from sb3_pointcloud.experiments.hyperparams import DEFAULT_ZOO_DIR, SETTING_KEYS, agent_hyperparams
 from sb3_pointcloud.experiments.schema import AgentConfig, ExperimentConfig
 from sb3_pointcloud.registry import make_env
 
@@ -315,11 +315,6 @@ def same_hyperparams(spec: RunSpec, config: dict[str, Any]) -> bool:
     return json.loads(json.dumps(hp, default=str)) == config["hyperparams"]
 
 
-#: Override keys that reach a run's settings (env, wrapper, budget:
-#: :func:`~sb3_pointcloud.experiments.hyperparams.preprocess`), not the model's hyperparameters
-SETTING_KEYS = frozenset({"n_timesteps", "env_kwargs", "env_wrapper", "frame_stack", "n_envs", "normalize"})
-
-
 def same_run(spec: RunSpec, config: dict[str, Any]) -> bool:
     """Whether a stored run's ``config.json`` is the run ``spec`` describes: the same budget and resolved
     hyperparameters (:func:`same_hyperparams`), and the same agent config, or one that differs only in
@@ -357,9 +352,7 @@ def _reuse(spec: RunSpec, reuse_dirs: Sequence[str | os.PathLike]) -> bool:
     experiment's folder."""
     for d in reuse_dirs:
         src = run_dir(d, spec.agent, spec.seed)
-        if not is_done(src) or not (src / "config.json").exists():
-            continue
-        if same_run(spec, _stored_config(src)):
+        if is_done(src) and same_run(spec, _stored_config(src)):  # a run without config.json is not
             dst = Path(spec.path)
             if dst.exists():
                 shutil.rmtree(dst)
